@@ -1,0 +1,3 @@
+"""liqdem: cyclic soil degradation laws from grain-scale (DEM) simulation of sand."""
+
+__version__ = "0.1.0"

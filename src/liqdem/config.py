@@ -1,0 +1,208 @@
+"""Typed configuration with the paper's Table 1 as defaults.
+
+A configuration is a set of sections (dataclasses); every key has a type, a range or a set of
+allowed values, a unit in its name and a line of help. TOML files and ``--set section.key=value``
+overrides go through the same validation, which names the field, the value and what is allowed.
+Units follow the command line: kPa, percent, mm, degrees; the protocols convert to SI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+class ConfigError(ValueError):
+    """Bad input: the message names the field, the value and what is allowed."""
+
+
+def _f(default, help, lo=None, hi=None, lo_open=False, choices=None):
+    return field(default=default, metadata={"help": help, "lo": lo, "hi": hi, "lo_open": lo_open,
+                                            "choices": choices})
+
+
+@dataclass
+class Material:
+    """Contact law and particles (YADE CohFrictMat names in brackets)."""
+
+    young_Pa: float = _f(6.0e8, "contact Young modulus, kn = 2 E Ri Rj/(Ri+Rj) [young]", 0, None, True)
+    stiffness_ratio: float = _f(0.2, "ks / kn [poisson]", 0, 10)
+    rolling_stiffness: float = _f(2.0, "alpha_r: kr = alpha_r ks Ri Rj [alphaKr]", 0, None)
+    twisting_stiffness: float = _f(2.0, "alpha_tw: ktw = alpha_tw ks Ri Rj [alphaKtw]", 0, None)
+    rolling_limit: float = _f(0.15, "eta_r: |Mr| <= eta_r min(Ri,Rj) Fn; negative: no limit [etaRoll]", -1, None)
+    twisting_limit: float = _f(-1.0, "eta_tw: |Mt| <= eta_tw min(Ri,Rj) Fn; negative: no limit [etaTwist]", -1, None)
+    rolling: bool = _f(True, "rolling resistance on")
+    twisting: bool = _f(True, "twisting resistance on")
+    friction_deg: float = _f(17.0, "interparticle friction angle of the tests", 0, 89)
+    density_kg_m3: float = _f(1.0e12, "particle density (scaled for quasi-static runs)", 0, None, True)
+    damping: float = _f(0.2, "Cundall local damping coefficient", 0, 0.99)
+
+
+@dataclass
+class Sample:
+    """Specimen preparation (paper, section 2.3)."""
+
+    pressure_kPa: float = _f(100.0, "isotropic confining pressure", 0, None, True)
+    void_ratio: float = _f(0.608, "target void ratio after friction reduction", 0, None, True)
+    particles: int = _f(3000, "number of spheres", 2, 10_000_000)
+    seed: int = _f(1, "seed of the random draw of radii and positions", 0, None)
+    grading: str = _f("ottawa-f65", "grading curve: 'ottawa-f65' or a CSV file (diameter_mm, passing_pct)")
+    draw: str = _f("mass", "read the grading as a distribution by mass or by number",
+                   choices=("mass", "number"))
+    gas_cell_mm: float = _f(40.0, "side of the cube holding the initial gas of particles", 0, None, True)
+    compaction_friction_deg: float = _f(30.0, "friction angle during isotropic compression", 0, 89)
+    void_ratio_tolerance: float = _f(0.003, "accepted |e - target|", 0, None, True)
+
+
+@dataclass
+class Numerics:
+    """Time step, neighbour search, servo and equilibrium criteria."""
+
+    dt_safety: float = _f(0.5, "time step as a fraction of the p-wave step min R / sqrt(E/rho)", 0, 1, True)
+    skin: float = _f(0.3, "Verlet skin as a fraction of the mean radius", 0, None, True)
+    unbalanced_tolerance: float = _f(0.005, "equilibrium: unbalanced-force ratio below this", 0, None, True)
+    stress_tolerance: float = _f(0.005, "equilibrium: each normal stress within this fraction of its target", 0, None, True)
+    servo_gain: float = _f(0.1, "stress servo: fraction of the stress error corrected per step", 0, 1, True)
+    compression_inertial_number: float = _f(0.01, "largest inertial number while compressing", 0, None, True)
+    gas_strain_per_step: float = _f(1e-4, "largest strain per step while the particles do not touch", 0, 0.01, True)
+    quasi_static_inertial_number: float = _f(1e-3, "warn when a test's inertial number exceeds this", 0, None, True)
+    max_stage_steps: int = _f(400_000, "give up a stage (compression, one friction step) after this many steps", 1000, None)
+
+
+SECTIONS: dict[str, type] = {"material": Material, "sample": Sample, "numerics": Numerics}
+
+
+@dataclass
+class Config:
+    material: Material = field(default_factory=Material)
+    sample: Sample = field(default_factory=Sample)
+    numerics: Numerics = field(default_factory=Numerics)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def replace(self, section: str, **changes) -> Config:
+        """A copy with keys of one section changed (validated)."""
+        data = self.to_dict()
+        for key, value in changes.items():
+            data[section][key] = value
+        return from_dict(data)
+
+
+def _check(section: str, f: dataclasses.Field, value: Any) -> Any:
+    name = f"{section}.{f.name}"
+    kind = f.type if isinstance(f.type, type) else {"float": float, "int": int, "bool": bool,
+                                                     "str": str}[f.type]
+    meta = f.metadata
+    if kind is bool:
+        if isinstance(value, str) and value.lower() in ("true", "false"):
+            value = value.lower() == "true"
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} = {value!r}: must be true or false")
+        return value
+    if kind in (int, float):
+        if isinstance(value, bool):
+            raise ConfigError(f"{name} = {value!r}: must be a number")
+        if isinstance(value, str):
+            try:
+                value = float(value) if kind is float else int(value)
+            except ValueError:
+                raise ConfigError(f"{name} = {value!r}: must be {'a number' if kind is float else 'an integer'}") from None
+        if kind is int and (not isinstance(value, int) and not (isinstance(value, float) and value.is_integer())):
+            raise ConfigError(f"{name} = {value!r}: must be an integer")
+        value = kind(value)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{name} = {value!r}: must be finite")
+        lo, hi = meta.get("lo"), meta.get("hi")
+        allowed = _range_text(lo, hi, meta.get("lo_open"))
+        if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
+            raise ConfigError(f"{name} = {value!r}: allowed {allowed}")
+        if hi is not None and value > hi:
+            raise ConfigError(f"{name} = {value!r}: allowed {allowed}")
+        return value
+    if not isinstance(value, str):
+        raise ConfigError(f"{name} = {value!r}: must be a string")
+    choices = meta.get("choices")
+    if choices and value not in choices:
+        raise ConfigError(f"{name} = {value!r}: allowed {', '.join(choices)}")
+    return value
+
+
+def _range_text(lo, hi, lo_open) -> str:
+    if lo is not None and hi is not None:
+        return f"{'>' if lo_open else '>='} {lo:g} and <= {hi:g}"
+    if lo is not None:
+        return f"{'>' if lo_open else '>='} {lo:g}"
+    return f"<= {hi:g}"
+
+
+def _suggest(word: str, options) -> str:
+    close = difflib.get_close_matches(word, list(options), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def from_dict(data: dict, sections: dict[str, type] | None = None) -> Config:
+    """Validate a nested dict (as read from TOML) into a :class:`Config`."""
+    sections = sections or SECTIONS
+    if not isinstance(data, dict):
+        raise ConfigError("configuration must be a table of sections")
+    unknown = set(data) - set(sections)
+    for key in sorted(unknown):
+        raise ConfigError(f"unknown section [{key}]{_suggest(key, sections)}; sections: {', '.join(sections)}")
+    built = {}
+    for sname, cls in sections.items():
+        given = data.get(sname, {}) or {}
+        if not isinstance(given, dict):
+            raise ConfigError(f"[{sname}] must be a table")
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        for key in given:
+            if key not in fields:
+                raise ConfigError(f"unknown key {sname}.{key}{_suggest(key, fields)}")
+        values = {k: _check(sname, fields[k], v) for k, v in given.items()}
+        built[sname] = cls(**values)
+    return Config(**built)
+
+
+def load(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Config:
+    """Defaults, then the TOML file, then ``overrides`` ({"section.key": value})."""
+    data: dict = {}
+    if path is not None:
+        p = Path(path)
+        try:
+            with p.open("rb") as fh:
+                data = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ConfigError(f"--config {p}: no such file") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"--config {p}: not valid TOML ({exc})") from None
+        # a run's saved run.toml holds the config under [config]
+        if "config" in data and isinstance(data["config"], dict):
+            data = data["config"]
+        data = {k: v for k, v in data.items() if k in SECTIONS or k not in ("kind", "liqdem")}
+    for dotted, value in (overrides or {}).items():
+        if "." not in dotted:
+            raise ConfigError(f"--set {dotted}: expected section.key=value")
+        section, key = dotted.split(".", 1)
+        data.setdefault(section, {})[key] = value
+    return from_dict(data)
+
+
+def parse_set(items) -> dict[str, Any]:
+    """``["sample.seed=3", ...]`` -> {"sample.seed": "3"} (values validated by :func:`load`)."""
+    out = {}
+    for item in items or ():
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected section.key=value")
+        k, v = item.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out

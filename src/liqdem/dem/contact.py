@@ -1,0 +1,265 @@
+"""Contact laws and the contact loop.
+
+The law is YADE's ``Law2_ScGeom6D_CohFrictPhys_CohesionMoment`` without cohesion, in its
+incremental form, with the stiffnesses of ``Ip2_CohFrictMat_CohFrictMat_CohFrictPhys``:
+
+* normal: ``Fn = kn * overlap``, no tension, ``kn = 2 E Ri Rj / (Ri + Rj)``;
+* shear: incremental, rotated with the contact normal (and the mean spin about it), capped by
+  Coulomb ``|Fs| <= tan(phi) Fn``, ``ks = nu kn``;
+* rolling: incremental from the relative rolling rotation, ``kr = alpha_r ks Ri Rj``, capped at
+  ``eta_r min(Ri, Rj) Fn``;
+* twisting: incremental, ``ktw = alpha_tw ks Ri Rj``, capped at ``eta_tw min(Ri, Rj) Fn`` when
+  ``eta_tw >= 0`` (``eta_tw < 0``: elastic, no limit, YADE's default).
+
+Geometry: ``d = x_j + H n - x_i`` from i to j, ``normal = d / |d|``; the relative velocity at the
+contact is that of YADE's ``ScGeom`` with ``avoidGranularRatcheting`` (lever arms Ri, Rj). The law
+never sees the cell: the loop hands it the branch vector and the affine relative velocity L d.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import jit
+from .neighbours import H_FS, H_MR, H_MT, H_N
+
+# material parameter vector layout
+M_YOUNG, M_NU, M_ALPHA_R, M_ALPHA_TW, M_TAN_PHI, M_ETA_R, M_ETA_TW, M_ROLLING, M_TWISTING = range(9)
+N_MATERIAL = 9
+
+
+def material_vector(young, nu, alpha_r, alpha_tw, friction_deg, eta_r, eta_tw, rolling=True, twisting=True):
+    """Pack the contact parameters for the kernels (angles in degrees, SI otherwise)."""
+    m = np.zeros(N_MATERIAL)
+    m[M_YOUNG] = young
+    m[M_NU] = nu
+    m[M_ALPHA_R] = alpha_r
+    m[M_ALPHA_TW] = alpha_tw
+    m[M_TAN_PHI] = math.tan(math.radians(friction_deg))
+    m[M_ETA_R] = eta_r
+    m[M_ETA_TW] = eta_tw
+    m[M_ROLLING] = 1.0 if rolling else 0.0
+    m[M_TWISTING] = 1.0 if twisting else 0.0
+    return m
+
+
+@jit(inline="always")
+def _rotate(h, o, ax0, ax1, ax2, tw0, tw1, tw2):
+    """v -= v x a; v -= v x t for the 3-vector stored at h[o:o+3] (YADE's ScGeom::rotate)."""
+    v0, v1, v2 = h[o], h[o + 1], h[o + 2]
+    c0 = v1 * ax2 - v2 * ax1
+    c1 = v2 * ax0 - v0 * ax2
+    c2 = v0 * ax1 - v1 * ax0
+    v0 -= c0
+    v1 -= c1
+    v2 -= c2
+    c0 = v1 * tw2 - v2 * tw1
+    c1 = v2 * tw0 - v0 * tw2
+    c2 = v0 * tw1 - v1 * tw0
+    h[o] = v0 - c0
+    h[o + 1] = v1 - c1
+    h[o + 2] = v2 - c2
+
+
+@jit(inline="always")
+def linear_rolling_law(h, ri, rj, overlap, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n, dt, mat):
+    """One contact: update its history row ``h`` and return the force on j and the moment on j.
+
+    Inputs: radii, overlap (> 0), unit normal (i to j), tangential relative velocity of j with
+    respect to i at the contact, relative angular velocity w_j - w_i, the spin (w_i + w_j).n and
+    the time step. Returns (fx, fy, fz, mx, my, mz, fn): force on j (the opposite acts on i), the
+    rolling + twisting moment on j (the opposite acts on i) and the normal force magnitude.
+    """
+    kn = 2.0 * mat[M_YOUNG] * ri * rj / (ri + rj)
+    ks = mat[M_NU] * kn
+    fn = kn * overlap
+    # rotate the stored vectors with the normal: axis o x n, and the twist about the normal
+    o0, o1, o2 = h[H_N], h[H_N + 1], h[H_N + 2]
+    ax0 = o1 * n2 - o2 * n1
+    ax1 = o2 * n0 - o0 * n2
+    ax2 = o0 * n1 - o1 * n0
+    half_spin = 0.5 * dt * wsum_n
+    tw0, tw1, tw2 = half_spin * n0, half_spin * n1, half_spin * n2
+    _rotate(h, H_FS, ax0, ax1, ax2, tw0, tw1, tw2)
+    h[H_N], h[H_N + 1], h[H_N + 2] = n0, n1, n2
+
+    # shear: keep the rotated force in the tangent plane, add the increment, cap by Coulomb
+    f0, f1, f2 = h[H_FS], h[H_FS + 1], h[H_FS + 2]
+    fdn = f0 * n0 + f1 * n1 + f2 * n2
+    f0 = f0 - fdn * n0 - ks * vt0 * dt
+    f1 = f1 - fdn * n1 - ks * vt1 * dt
+    f2 = f2 - fdn * n2 - ks * vt2 * dt
+    fs2 = f0 * f0 + f1 * f1 + f2 * f2
+    fmax = mat[M_TAN_PHI] * fn
+    if fs2 > fmax * fmax:
+        scale = fmax / math.sqrt(fs2)
+        f0 *= scale
+        f1 *= scale
+        f2 *= scale
+    h[H_FS], h[H_FS + 1], h[H_FS + 2] = f0, f1, f2
+
+    m0 = 0.0
+    m1 = 0.0
+    m2 = 0.0
+    rmin = min(ri, rj)
+    wn = wr0 * n0 + wr1 * n1 + wr2 * n2
+    if mat[M_ROLLING] != 0.0:
+        kr = mat[M_ALPHA_R] * ks * ri * rj
+        _rotate(h, H_MR, ax0, ax1, ax2, tw0, tw1, tw2)
+        r0, r1, r2 = h[H_MR], h[H_MR + 1], h[H_MR + 2]
+        rdn = r0 * n0 + r1 * n1 + r2 * n2
+        r0 = r0 - rdn * n0 - kr * (wr0 - wn * n0) * dt
+        r1 = r1 - rdn * n1 - kr * (wr1 - wn * n1) * dt
+        r2 = r2 - rdn * n2 - kr * (wr2 - wn * n2) * dt
+        mmax = mat[M_ETA_R] * rmin * fn
+        mr2 = r0 * r0 + r1 * r1 + r2 * r2
+        if mat[M_ETA_R] >= 0.0 and mr2 > mmax * mmax:
+            scale = mmax / math.sqrt(mr2)
+            r0 *= scale
+            r1 *= scale
+            r2 *= scale
+        h[H_MR], h[H_MR + 1], h[H_MR + 2] = r0, r1, r2
+        m0 += r0
+        m1 += r1
+        m2 += r2
+    if mat[M_TWISTING] != 0.0:
+        ktw = mat[M_ALPHA_TW] * ks * ri * rj
+        mt = h[H_MT] - ktw * wn * dt
+        if mat[M_ETA_TW] >= 0.0:
+            tmax = mat[M_ETA_TW] * rmin * fn
+            if mt > tmax:
+                mt = tmax
+            elif mt < -tmax:
+                mt = -tmax
+        h[H_MT] = mt
+        m0 += mt * n0
+        m1 += mt * n1
+        m2 += mt * n2
+    return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, m0, m1, m2, fn
+
+
+@jit
+def contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force, torque, sums):
+    """Forces and torques of every pair of the list; stress and servo stiffness sums.
+
+    ``force`` and ``torque`` are overwritten. ``sums`` receives: [0:9] sum of F_j (x) d (row-major),
+    [9:12] the affine axial stiffness sums kn |d|^2 n_k^4, [12] the number of contacts,
+    [13] the sum of contact force magnitudes. Pairs that are not touching lose their history.
+    """
+    n = s.shape[0]
+    for i in range(n):
+        for k in range(3):
+            force[i, k] = 0.0
+            torque[i, k] = 0.0
+    for k in range(sums.shape[0]):
+        sums[k] = 0.0
+    for p in range(npairs):
+        i = pi[p]
+        j = pj[p]
+        a0 = s[j, 0] + shift[p, 0] - s[i, 0]
+        a1 = s[j, 1] + shift[p, 1] - s[i, 1]
+        a2 = s[j, 2] + shift[p, 2] - s[i, 2]
+        d0 = H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2
+        d1 = H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2
+        d2 = H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2
+        dist2 = d0 * d0 + d1 * d1 + d2 * d2
+        ri = r[i]
+        rj = r[j]
+        rsum = ri + rj
+        h = hist[p]
+        if dist2 >= rsum * rsum:
+            if h[H_N] != 0.0 or h[H_N + 1] != 0.0 or h[H_N + 2] != 0.0:
+                for c in range(h.shape[0]):
+                    h[c] = 0.0
+            continue
+        dist = math.sqrt(dist2)
+        inv = 1.0 / dist
+        n0 = d0 * inv
+        n1 = d1 * inv
+        n2 = d2 * inv
+        overlap = rsum - dist
+        # velocity of j relative to i at the contact: fluctuation + affine (L d) + spins
+        wi0, wi1, wi2 = w[i, 0], w[i, 1], w[i, 2]
+        wj0, wj1, wj2 = w[j, 0], w[j, 1], w[j, 2]
+        c0 = -(rj * wj0 + ri * wi0)
+        c1 = -(rj * wj1 + ri * wi1)
+        c2 = -(rj * wj2 + ri * wi2)
+        v0 = u[j, 0] - u[i, 0] + L[0, 0] * d0 + L[0, 1] * d1 + L[0, 2] * d2 + (c1 * n2 - c2 * n1)
+        v1 = u[j, 1] - u[i, 1] + L[1, 0] * d0 + L[1, 1] * d1 + L[1, 2] * d2 + (c2 * n0 - c0 * n2)
+        v2 = u[j, 2] - u[i, 2] + L[2, 0] * d0 + L[2, 1] * d1 + L[2, 2] * d2 + (c0 * n1 - c1 * n0)
+        vn = v0 * n0 + v1 * n1 + v2 * n2
+        wsum_n = (wi0 + wj0) * n0 + (wi1 + wj1) * n1 + (wi2 + wj2) * n2
+        fx, fy, fz, mx, my, mz, fn = linear_rolling_law(
+            h, ri, rj, overlap, n0, n1, n2,
+            v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
+            wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt, mat,
+        )
+        # torques of the force about each centre: lever arms to the middle of the overlap
+        li = ri - 0.5 * overlap
+        lj = rj - 0.5 * overlap
+        tx = n1 * fz - n2 * fy
+        ty = n2 * fx - n0 * fz
+        tz = n0 * fy - n1 * fx
+        force[i, 0] -= fx
+        force[i, 1] -= fy
+        force[i, 2] -= fz
+        force[j, 0] += fx
+        force[j, 1] += fy
+        force[j, 2] += fz
+        torque[i, 0] += -li * tx - mx
+        torque[i, 1] += -li * ty - my
+        torque[i, 2] += -li * tz - mz
+        torque[j, 0] += -lj * tx + mx
+        torque[j, 1] += -lj * ty + my
+        torque[j, 2] += -lj * tz + mz
+        sums[0] += fx * d0
+        sums[1] += fx * d1
+        sums[2] += fx * d2
+        sums[3] += fy * d0
+        sums[4] += fy * d1
+        sums[5] += fy * d2
+        sums[6] += fz * d0
+        sums[7] += fz * d1
+        sums[8] += fz * d2
+        kn = 2.0 * mat[M_YOUNG] * ri * rj / rsum
+        sums[9] += kn * d0 * d0 * n0 * n0
+        sums[10] += kn * d1 * d1 * n1 * n1
+        sums[11] += kn * d2 * d2 * n2 * n2
+        sums[12] += 1.0
+        sums[13] += math.sqrt(fx * fx + fy * fy + fz * fz)
+
+
+@jit
+def contact_energy(s, r, H, pi, pj, shift, hist, npairs, mat):
+    """Elastic energy stored in the contacts: normal, shear, rolling, twisting springs."""
+    e = 0.0
+    for p in range(npairs):
+        i = pi[p]
+        j = pj[p]
+        a0 = s[j, 0] + shift[p, 0] - s[i, 0]
+        a1 = s[j, 1] + shift[p, 1] - s[i, 1]
+        a2 = s[j, 2] + shift[p, 2] - s[i, 2]
+        d0 = H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2
+        d1 = H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2
+        d2 = H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2
+        dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        ri = r[i]
+        rj = r[j]
+        overlap = ri + rj - dist
+        if overlap <= 0.0:
+            continue
+        kn = 2.0 * mat[M_YOUNG] * ri * rj / (ri + rj)
+        ks = mat[M_NU] * kn
+        h = hist[p]
+        e += 0.5 * kn * overlap * overlap
+        if ks > 0.0:
+            e += 0.5 * (h[0] ** 2 + h[1] ** 2 + h[2] ** 2) / ks
+            kr = mat[M_ALPHA_R] * ks * ri * rj
+            if kr > 0.0:
+                e += 0.5 * (h[3] ** 2 + h[4] ** 2 + h[5] ** 2) / kr
+            ktw = mat[M_ALPHA_TW] * ks * ri * rj
+            if ktw > 0.0:
+                e += 0.5 * h[6] ** 2 / ktw
+    return e

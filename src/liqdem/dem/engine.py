@@ -1,0 +1,288 @@
+"""The time-step loop: one compiled chunk of many steps, and the Python object that drives it.
+
+Stage order of a step (fixed, in :func:`run_steps`): contact loop (forces, torques, stress,
+stiffness) -> cell controller (velocity gradient from the stress or the strain schedule) ->
+leapfrog (damping, velocities, reduced positions) -> cell update ``H <- exp(L dt) H`` -> Verlet
+validity check. A chunk returns early when the neighbour list must be rebuilt or the state is
+no longer finite; :class:`System` rebuilds and continues.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import jit
+from .cell import advance_cell, det3, inverse3
+from .contact import M_TAN_PHI, contact_forces
+from .integrate import leapfrog, mean_resultant
+from .neighbours import PairList, list_is_valid
+
+# controller vector layout: per axis a mode (strain rate or stress target); rates are
+# compression-positive, rate_k(t) = RATE_k + AMP_k cos(OMEGA (t - T0)); stresses in Pa.
+C_MODE, C_RATE, C_AMP, C_OMEGA, C_T0, C_TARGET, C_GAIN, C_MAXRATE = 0, 3, 6, 9, 10, 11, 14, 15
+N_CONTROL = 16
+STRAIN, STRESS = 0.0, 1.0
+
+# rows of the sample table written by the chunk
+SAMPLE_FIELDS = (
+    "t", "Hxx", "Hyy", "Hzz", "sxx", "syy", "szz", "sxy", "sxz", "syz",
+    "contacts", "unbalanced", "rate_xx", "rate_yy", "rate_zz",
+)
+N_SAMPLE = len(SAMPLE_FIELDS)
+N_SUMS = 14
+
+STATUS_DONE, STATUS_REBUILD, STATUS_DIVERGED, STATUS_SAMPLES_FULL = 0, 1, 2, 3
+
+
+def strain_control(rate=(0.0, 0.0, 0.0), amplitude=(0.0, 0.0, 0.0), omega=0.0, t0=0.0):
+    """Every axis strain-controlled: rate_k(t) = rate_k + amplitude_k cos(omega (t - t0))."""
+    c = np.zeros(N_CONTROL)
+    c[C_MODE:C_MODE + 3] = STRAIN
+    c[C_RATE:C_RATE + 3] = rate
+    c[C_AMP:C_AMP + 3] = amplitude
+    c[C_OMEGA] = omega
+    c[C_T0] = t0
+    return c
+
+
+def stress_control(target, max_rate, gain=0.1, axes=(True, True, True), rate=(0.0, 0.0, 0.0)):
+    """Servo the axes flagged in ``axes`` to the normal stresses ``target`` (Pa, compression > 0).
+
+    The strain increment of a step is ``gain (target - sigma) / K`` with K the cell's affine
+    stiffness along the axis, capped at ``max_rate`` (1/s); the other axes follow ``rate``.
+    """
+    c = strain_control(rate=rate)
+    for k in range(3):
+        if axes[k]:
+            c[C_MODE + k] = STRESS
+    c[C_TARGET:C_TARGET + 3] = np.broadcast_to(np.asarray(target, dtype=float), (3,))
+    c[C_GAIN] = gain
+    c[C_MAXRATE] = max_rate
+    return c
+
+
+@jit
+def _control(L, ctrl, sums, vol, t, dt):
+    for k in range(3):
+        if ctrl[C_MODE + k] == STRAIN:
+            rate = ctrl[C_RATE + k] + ctrl[C_AMP + k] * math.cos(ctrl[C_OMEGA] * (t + 0.5 * dt - ctrl[C_T0]))
+        else:
+            err = ctrl[C_TARGET + k] - sums[4 * k] / vol
+            stiff = sums[9 + k] / vol
+            maxr = ctrl[C_MAXRATE]
+            if stiff > 0.0:
+                rate = ctrl[C_GAIN] * err / (stiff * dt)
+            else:
+                rate = maxr if err > 0.0 else -maxr
+            rate = min(max(rate, -maxr), maxr)
+        L[k, k] = -rate
+
+
+@jit
+def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs,
+              s_ref, H_ref_inv, skin, rmax, mat, damping, ctrl, nsteps, sample_every,
+              samples, force, torque, sums):
+    """Run up to ``nsteps`` steps; return (steps done, status, samples written).
+
+    ``clock`` = [t, dt, step counter]; a sample row is written every ``sample_every`` steps of the
+    global counter (SAMPLE_FIELDS).
+    """
+    dt = clock[1]
+    nsamp = 0
+    cap = samples.shape[0]
+    for step in range(nsteps):
+        t = clock[0]
+        contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force, torque, sums)
+        vol = det3(H)
+        _control(L, ctrl, sums, vol, t, dt)
+        if sample_every > 0 and int(clock[2]) % sample_every == 0:
+            if nsamp >= cap:
+                return step, STATUS_SAMPLES_FULL, nsamp
+            row = samples[nsamp]
+            row[0] = t
+            row[1] = H[0, 0]
+            row[2] = H[1, 1]
+            row[3] = H[2, 2]
+            row[4] = sums[0] / vol
+            row[5] = sums[4] / vol
+            row[6] = sums[8] / vol
+            row[7] = 0.5 * (sums[1] + sums[3]) / vol
+            row[8] = 0.5 * (sums[2] + sums[6]) / vol
+            row[9] = 0.5 * (sums[5] + sums[7]) / vol
+            row[10] = sums[12]
+            mean_contact = sums[13] / sums[12] if sums[12] > 0 else 0.0
+            row[11] = mean_resultant(force) / mean_contact if mean_contact > 0 else np.inf
+            row[12] = -L[0, 0]
+            row[13] = -L[1, 1]
+            row[14] = -L[2, 2]
+            nsamp += 1
+            if not (math.isfinite(row[4]) and math.isfinite(row[5]) and math.isfinite(row[6])):
+                return step, STATUS_DIVERGED, nsamp
+        Hinv = inverse3(H)
+        leapfrog(s, u, w, force, torque, inv_m, inv_I, Hinv, dt, damping)
+        advance_cell(H, L, dt)
+        clock[0] = t + dt
+        clock[2] += 1.0
+        if not list_is_valid(s, s_ref, H, H_ref_inv, skin, rmax):
+            return step + 1, STATUS_REBUILD, nsamp
+    return nsteps, STATUS_DONE, nsamp
+
+
+class SimulationDiverged(RuntimeError):
+    """The state stopped being finite (a too large time step or a controller out of bounds)."""
+
+
+class System:
+    """Spheres in a periodic cell: the state arrays, the pair list and the stepping driver.
+
+    Parameters are SI. ``mat`` is a vector from :func:`liqdem.dem.contact.material_vector`.
+    """
+
+    def __init__(self, radii, H, s, mat, density, damping=0.2, dt=None, dt_safety=0.5,
+                 skin_factor=0.3):
+        self.r = np.ascontiguousarray(radii, dtype=float)
+        n = self.r.shape[0]
+        self.H = np.array(H, dtype=float)
+        self.s = np.ascontiguousarray(s, dtype=float).copy()
+        self.u = np.zeros((n, 3))
+        self.w = np.zeros((n, 3))
+        self.L = np.zeros((3, 3))
+        self.mat = np.asarray(mat, dtype=float).copy()
+        self.density = float(density)
+        mass = density * 4.0 / 3.0 * np.pi * self.r**3
+        self.inv_m = 1.0 / mass
+        self.inv_I = 1.0 / (0.4 * mass * self.r**2)
+        self.damping = float(damping)
+        self.skin = skin_factor * float(np.mean(self.r))
+        self.rmax = float(self.r.max())
+        if dt is None:
+            dt = dt_safety * pwave_time_step(self.r, self.mat[0], density)
+        self.clock = np.array([0.0, float(dt), 0.0])
+        self.pairs = PairList(n)
+        self.force = np.zeros((n, 3))
+        self.torque = np.zeros((n, 3))
+        self.sums = np.zeros(N_SUMS)
+        self.pairs.rebuild(self.s, self.r, self.H, self.skin)
+
+    @property
+    def n(self) -> int:
+        return self.r.shape[0]
+
+    @property
+    def t(self) -> float:
+        return float(self.clock[0])
+
+    @property
+    def dt(self) -> float:
+        return float(self.clock[1])
+
+    @property
+    def steps(self) -> int:
+        return int(self.clock[2])
+
+    @property
+    def volume(self) -> float:
+        return float(abs(np.linalg.det(self.H)))
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Cartesian positions of the particles (inside the cell's primary image)."""
+        return (np.mod(self.s, 1.0)) @ self.H.T
+
+    def run(self, nsteps: int, ctrl: np.ndarray, sample_every: int = 0) -> np.ndarray:
+        """Advance ``nsteps`` steps under the controller ``ctrl``; return the sample table."""
+        expected = nsteps // sample_every + 2 if sample_every > 0 else 0
+        samples = np.zeros((max(expected, 1), N_SAMPLE))
+        out = []
+        left = int(nsteps)
+        p = self.pairs
+        while left > 0:
+            done, status, k = run_steps(
+                self.s, self.u, self.w, self.r, self.inv_m, self.inv_I, self.H, self.L,
+                self.clock, p.pi, p.pj, p.shift, p.hist, p.count, p.s_ref, p.H_ref_inv,
+                self.skin, self.rmax, self.mat, self.damping, ctrl, left, int(sample_every),
+                samples, self.force, self.torque, self.sums,
+            )
+            if k:
+                out.append(samples[:k].copy())
+            left -= done
+            if status == STATUS_DIVERGED:
+                raise SimulationDiverged(f"state not finite at step {self.steps}")
+            if status == STATUS_REBUILD:
+                p.rebuild(self.s, self.r, self.H, self.skin)
+        return np.concatenate(out) if out else np.zeros((0, N_SAMPLE))
+
+    def measure(self) -> dict:
+        """Stress, contacts and unbalanced force of the current state, without advancing it."""
+        p = self.pairs
+        hist = p.hist.copy()
+        contact_forces(self.s, self.u, self.w, self.r, self.H, self.L, p.pi, p.pj, p.shift,
+                       hist, p.count, self.mat, 0.0, self.force, self.torque, self.sums)
+        vol = self.volume
+        sig = self.sums[:9].reshape(3, 3) / vol
+        sig = 0.5 * (sig + sig.T)
+        nc = int(self.sums[12])
+        mean_contact = self.sums[13] / nc if nc else 0.0
+        unbalanced = mean_resultant(self.force) / mean_contact if mean_contact > 0 else np.inf
+        return {
+            "stress": sig,
+            "contacts": nc,
+            "unbalanced": float(unbalanced),
+            "coordination": 2.0 * nc / self.n,
+            "void_ratio": void_ratio(self.r, vol),
+        }
+
+    def snapshot(self) -> dict:
+        """A copy of the whole dynamic state (particles, cell, clock, contacts)."""
+        p = self.pairs
+        return {
+            "s": self.s.copy(), "u": self.u.copy(), "w": self.w.copy(), "H": self.H.copy(),
+            "L": self.L.copy(), "clock": self.clock.copy(), "mat": self.mat.copy(),
+            "pi": p.pi[: p.count].copy(), "pj": p.pj[: p.count].copy(),
+            "shift": p.shift[: p.count].copy(), "hist": p.hist[: p.count].copy(),
+            "start": p.start.copy(), "s_ref": p.s_ref.copy(), "H_ref_inv": p.H_ref_inv.copy(),
+        }
+
+    def restore(self, snap: dict) -> None:
+        """Return to a state taken by :meth:`snapshot` (or loaded from a restart file)."""
+        for name in ("s", "u", "w", "H", "L", "clock", "mat"):
+            getattr(self, name)[...] = snap[name]
+        p = self.pairs
+        count = int(snap["pi"].shape[0])
+        p._allocate(max(p.capacity, count, 64))
+        p.pi[:count] = snap["pi"]
+        p.pj[:count] = snap["pj"]
+        p.shift[:count] = snap["shift"]
+        p.hist[:count] = snap["hist"]
+        p.start[:] = snap["start"]
+        p.s_ref[:] = snap["s_ref"]
+        p.H_ref_inv = np.array(snap["H_ref_inv"], dtype=float)
+        p.count = count
+
+    def set_friction(self, friction_deg: float) -> None:
+        """Change the friction angle of the material and of every existing contact."""
+        self.mat[M_TAN_PHI] = math.tan(math.radians(friction_deg))
+
+
+def solid_volume(r) -> float:
+    return float(np.sum(4.0 / 3.0 * np.pi * np.asarray(r) ** 3))
+
+
+def void_ratio(r, cell_volume: float) -> float:
+    """e = (V_cell - V_solid) / V_solid (overlaps neglected, as in YADE)."""
+    vs = solid_volume(r)
+    return (cell_volume - vs) / vs
+
+
+def pwave_time_step(r, young: float, density: float) -> float:
+    """YADE's PWaveTimeStep: min R / sqrt(E / rho)."""
+    return float(np.min(r) / math.sqrt(young / density))
+
+
+def inertial_number(strain_rate: float, d50: float, density: float, pressure: float) -> float:
+    """I = strain rate x d50 x sqrt(rho / p)."""
+    if pressure <= 0:
+        return math.inf
+    return abs(strain_rate) * d50 * math.sqrt(density / pressure)

@@ -1,0 +1,57 @@
+"""Leapfrog integration of the particles' fluctuating motion with Cundall's local damping.
+
+Velocities are those of the half step. The stored translational velocity ``u`` is the
+fluctuation about the cell's affine field; the affine part is carried by the reduced coordinates
+(``x = H s``), so ``s <- s + H^-1 u dt`` and then the cell advances. Local damping acts on each
+component of the force and torque (YADE's NewtonIntegrator ``cundallDamp2nd``):
+``F_k <- F_k (1 - lambda sign(F_k (v_k + F_k dt / 2m)))``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ._jit import jit
+
+
+@jit(inline="always")
+def _damped(f, v, inv_m, dt, damping):
+    if damping == 0.0:
+        return f
+    x = f * (v + 0.5 * dt * f * inv_m)
+    if x > 0.0:
+        return f * (1.0 - damping)
+    if x < 0.0:
+        return f * (1.0 + damping)
+    return f
+
+
+@jit
+def leapfrog(s, u, w, force, torque, inv_m, inv_I, Hinv, dt, damping):
+    """Advance velocities and reduced positions by one step (the cell is advanced after)."""
+    n = s.shape[0]
+    for i in range(n):
+        im = inv_m[i]
+        ii = inv_I[i]
+        u0 = u[i, 0] + dt * im * _damped(force[i, 0], u[i, 0], im, dt, damping)
+        u1 = u[i, 1] + dt * im * _damped(force[i, 1], u[i, 1], im, dt, damping)
+        u2 = u[i, 2] + dt * im * _damped(force[i, 2], u[i, 2], im, dt, damping)
+        u[i, 0] = u0
+        u[i, 1] = u1
+        u[i, 2] = u2
+        w[i, 0] += dt * ii * _damped(torque[i, 0], w[i, 0], ii, dt, damping)
+        w[i, 1] += dt * ii * _damped(torque[i, 1], w[i, 1], ii, dt, damping)
+        w[i, 2] += dt * ii * _damped(torque[i, 2], w[i, 2], ii, dt, damping)
+        s[i, 0] += dt * (Hinv[0, 0] * u0 + Hinv[0, 1] * u1 + Hinv[0, 2] * u2)
+        s[i, 1] += dt * (Hinv[1, 0] * u0 + Hinv[1, 1] * u1 + Hinv[1, 2] * u2)
+        s[i, 2] += dt * (Hinv[2, 0] * u0 + Hinv[2, 1] * u1 + Hinv[2, 2] * u2)
+
+
+@jit
+def mean_resultant(force):
+    """Mean magnitude of the particles' resultant forces (numerator of the unbalanced ratio)."""
+    n = force.shape[0]
+    tot = 0.0
+    for i in range(n):
+        tot += math.sqrt(force[i, 0] ** 2 + force[i, 1] ** 2 + force[i, 2] ** 2)
+    return tot / max(n, 1)

@@ -1,0 +1,325 @@
+"""Neighbour search in a deforming periodic cell: a cell list with a Verlet skin.
+
+The pair list holds every pair (i, j, image shift n) whose surfaces are closer than ``skin``,
+with i < j; the image of j seen from i sits at reduced position ``s_j + n``. Pairs are grouped by
+i and sorted by (j, n) within a group, which lets a rebuild carry each contact's history over by a
+merge of the old and new lists.
+
+A list stays valid while no pair can have closed its gap by more than ``skin``: with ``D`` the
+largest fluctuation displacement since the build and ``F = H H_ref^-1`` the cell's deformation
+since then, that holds while ``2 D + |F - I| (2 r_max + skin) < skin`` (see :func:`list_is_valid`).
+The bins are laid out in reduced coordinates and sized by the cell's perpendicular widths, so the
+search stays correct while the cell shrinks or is sheared.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import jit
+from .cell import inverse3, perpendicular_widths
+
+HISTORY = 10  # per-pair history: shear force (3), rolling moment (3), twisting moment, normal (3)
+H_FS, H_MR, H_MT, H_N = 0, 3, 6, 7
+
+BUILD_OK = 0
+BUILD_OVERFLOW = -1
+BUILD_CELL_TOO_SMALL = -2
+
+
+@jit
+def _key(j, n0, n1, n2):
+    return j * 4096 + (n0 + 8) * 256 + (n1 + 8) * 16 + (n2 + 8)
+
+
+@jit
+def wrap_positions(s, pi, pj, shift, npairs):
+    """Bring reduced positions into [0, 1) and correct the image shifts of existing pairs."""
+    n = s.shape[0]
+    w = np.zeros((n, 3), dtype=np.int64)
+    for i in range(n):
+        for k in range(3):
+            f = math.floor(s[i, k])
+            if f != 0.0:
+                w[i, k] = int(f)
+                s[i, k] -= f
+                if s[i, k] >= 1.0:  # rounding of a value just below an integer
+                    s[i, k] = 0.0
+    for p in range(npairs):
+        i = pi[p]
+        j = pj[p]
+        for k in range(3):
+            shift[p, k] += w[j, k] - w[i, k]
+
+
+@jit
+def _bin_counts(widths, cutoff, n):
+    nb = np.empty(3, dtype=np.int64)
+    for k in range(3):
+        nb[k] = max(1, int(widths[k] / cutoff))
+    # a dilute gas in a large cell needs no more bins than a few per particle
+    limit = max(27, 4 * n)
+    while nb[0] * nb[1] * nb[2] > limit:
+        k = 0
+        if nb[1] > nb[k]:
+            k = 1
+        if nb[2] > nb[k]:
+            k = 2
+        nb[k] = max(1, nb[k] * 3 // 4)
+    return nb
+
+
+@jit
+def build_pairs(s, r, H, skin, pi, pj, shift, start):
+    """Fill (pi, pj, shift, start) with the pairs closer than ``skin``; return the count.
+
+    ``s`` must lie in [0, 1). Returns BUILD_OVERFLOW when the arrays are too small (the caller
+    enlarges them and calls again) and BUILD_CELL_TOO_SMALL when the cell is narrower than one
+    search radius in some direction.
+    """
+    n = s.shape[0]
+    cap = pi.shape[0]
+    rmax = 0.0
+    for i in range(n):
+        rmax = max(rmax, r[i])
+    cutoff = 2.0 * rmax + skin
+    widths = perpendicular_widths(H)
+    for k in range(3):
+        if widths[k] < cutoff:
+            return BUILD_CELL_TOO_SMALL
+    nb = _bin_counts(widths, cutoff, n)
+    nbins = nb[0] * nb[1] * nb[2]
+    pbin = np.empty((n, 3), dtype=np.int64)
+    counts = np.zeros(nbins + 1, dtype=np.int64)
+    for i in range(n):
+        for k in range(3):
+            b = int(s[i, k] * nb[k])
+            pbin[i, k] = min(max(b, 0), nb[k] - 1)
+        flat = (pbin[i, 0] * nb[1] + pbin[i, 1]) * nb[2] + pbin[i, 2]
+        counts[flat + 1] += 1
+    for b in range(nbins):
+        counts[b + 1] += counts[b]
+    fill = counts[:-1].copy()
+    members = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        flat = (pbin[i, 0] * nb[1] + pbin[i, 1]) * nb[2] + pbin[i, 2]
+        members[fill[flat]] = i
+        fill[flat] += 1
+
+    count = 0
+    for i in range(n):
+        start[i] = count
+        first = count
+        for o0 in range(-1, 2):
+            t0 = pbin[i, 0] + o0
+            n0 = t0 // nb[0]
+            t0 -= n0 * nb[0]
+            for o1 in range(-1, 2):
+                t1 = pbin[i, 1] + o1
+                n1 = t1 // nb[1]
+                t1 -= n1 * nb[1]
+                for o2 in range(-1, 2):
+                    t2 = pbin[i, 2] + o2
+                    n2 = t2 // nb[2]
+                    t2 -= n2 * nb[2]
+                    flat = (t0 * nb[1] + t1) * nb[2] + t2
+                    for m in range(counts[flat], counts[flat + 1]):
+                        j = members[m]
+                        if j <= i:
+                            continue
+                        a0 = s[j, 0] + n0 - s[i, 0]
+                        a1 = s[j, 1] + n1 - s[i, 1]
+                        a2 = s[j, 2] + n2 - s[i, 2]
+                        dx = H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2
+                        dy = H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2
+                        dz = H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2
+                        reach = r[i] + r[j] + skin
+                        if dx * dx + dy * dy + dz * dz < reach * reach:
+                            if count >= cap:
+                                return BUILD_OVERFLOW
+                            pi[count] = i
+                            pj[count] = j
+                            shift[count, 0] = n0
+                            shift[count, 1] = n1
+                            shift[count, 2] = n2
+                            count += 1
+        # insertion sort of i's block by (j, shift): blocks are short (tens of pairs)
+        for a in range(first + 1, count):
+            ja, s0, s1, s2 = pj[a], shift[a, 0], shift[a, 1], shift[a, 2]
+            ka = _key(ja, s0, s1, s2)
+            b = a - 1
+            while b >= first and _key(pj[b], shift[b, 0], shift[b, 1], shift[b, 2]) > ka:
+                pj[b + 1] = pj[b]
+                shift[b + 1, 0] = shift[b, 0]
+                shift[b + 1, 1] = shift[b, 1]
+                shift[b + 1, 2] = shift[b, 2]
+                b -= 1
+            pj[b + 1] = ja
+            shift[b + 1, 0] = s0
+            shift[b + 1, 1] = s1
+            shift[b + 1, 2] = s2
+    start[n] = count
+    return count
+
+
+@jit
+def carry_history(old_start, old_pj, old_shift, old_hist, new_start, new_pj, new_shift, new_hist):
+    """Copy each surviving pair's history from the old list to the new one (merge by key)."""
+    n = new_start.shape[0] - 1
+    for i in range(n):
+        a = old_start[i]
+        a_end = old_start[i + 1]
+        for b in range(new_start[i], new_start[i + 1]):
+            kb = _key(new_pj[b], new_shift[b, 0], new_shift[b, 1], new_shift[b, 2])
+            while a < a_end and _key(old_pj[a], old_shift[a, 0], old_shift[a, 1], old_shift[a, 2]) < kb:
+                a += 1
+            if a < a_end and _key(old_pj[a], old_shift[a, 0], old_shift[a, 1], old_shift[a, 2]) == kb:
+                for h in range(new_hist.shape[1]):
+                    new_hist[b, h] = old_hist[a, h]
+            else:
+                for h in range(new_hist.shape[1]):
+                    new_hist[b, h] = 0.0
+
+
+@jit
+def list_is_valid(s, s_ref, H, H_ref_inv, skin, rmax):
+    """True while no pair outside the list can have come into contact (module docstring)."""
+    F = H @ H_ref_inv
+    eps = 0.0
+    for a in range(3):
+        for b in range(3):
+            v = F[a, b] - (1.0 if a == b else 0.0)
+            eps += v * v
+    eps = math.sqrt(eps)
+    budget = skin - eps * (2.0 * rmax + skin)
+    if budget <= 0.0:
+        return False
+    limit = 0.25 * budget * budget  # (budget / 2)^2
+    for i in range(s.shape[0]):
+        a0 = s[i, 0] - s_ref[i, 0]
+        a1 = s[i, 1] - s_ref[i, 1]
+        a2 = s[i, 2] - s_ref[i, 2]
+        dx = H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2
+        dy = H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2
+        dz = H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2
+        if dx * dx + dy * dy + dz * dz > limit:
+            return False
+    return True
+
+
+@jit
+def brute_force_pairs(s, r, H, gap):
+    """Reference O(N^2) search over every image within reach: rows (i, j, n0, n1, n2), i < j.
+
+    Used by the tests as an oracle for :func:`build_pairs`.
+    """
+    n = s.shape[0]
+    widths = perpendicular_widths(H)
+    rmax = 0.0
+    for i in range(n):
+        rmax = max(rmax, r[i])
+    reach_max = 2.0 * rmax + gap
+    m = np.empty(3, dtype=np.int64)
+    for k in range(3):
+        m[k] = int(math.ceil(reach_max / widths[k])) + 1
+    out = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            for n0 in range(-m[0], m[0] + 1):
+                for n1 in range(-m[1], m[1] + 1):
+                    for n2 in range(-m[2], m[2] + 1):
+                        a0 = s[j, 0] + n0 - s[i, 0]
+                        a1 = s[j, 1] + n1 - s[i, 1]
+                        a2 = s[j, 2] + n2 - s[i, 2]
+                        dx = H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2
+                        dy = H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2
+                        dz = H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2
+                        reach = r[i] + r[j] + gap
+                        if dx * dx + dy * dy + dz * dz < reach * reach:
+                            out.append((i, j, n0, n1, n2))
+    res = np.empty((len(out), 5), dtype=np.int64)
+    for k in range(len(out)):
+        for c in range(5):
+            res[k, c] = out[k][c]
+    return res
+
+
+class PairList:
+    """The Verlet list and the contact history it carries (allocated here, filled by kernels)."""
+
+    def __init__(self, n_particles: int, capacity: int | None = None):
+        self.n = n_particles
+        cap = capacity or max(64, 16 * n_particles)
+        self._allocate(cap)
+        self.start = np.zeros(n_particles + 1, dtype=np.int64)
+        self.count = 0
+        self.s_ref = np.zeros((n_particles, 3))
+        self.H_ref_inv = np.eye(3)
+        self.builds = 0
+
+    def _allocate(self, cap):
+        self.pi = np.zeros(cap, dtype=np.int32)
+        self.pj = np.zeros(cap, dtype=np.int32)
+        self.shift = np.zeros((cap, 3), dtype=np.int32)
+        self.hist = np.zeros((cap, HISTORY))
+
+    @property
+    def capacity(self) -> int:
+        return self.pi.shape[0]
+
+    def rebuild(self, s: np.ndarray, r: np.ndarray, H: np.ndarray, skin: float) -> None:
+        """Wrap positions, rebuild the list and carry the contact history over."""
+        wrap_positions(s, self.pi, self.pj, self.shift, self.count)
+        old = (self.start.copy(), self.pj, self.shift, self.hist)
+        cap = self.capacity
+        while True:
+            pi = np.zeros(cap, dtype=np.int32)
+            pj = np.zeros(cap, dtype=np.int32)
+            shift = np.zeros((cap, 3), dtype=np.int32)
+            start = np.zeros(self.n + 1, dtype=np.int64)
+            count = build_pairs(s, r, H, skin, pi, pj, shift, start)
+            if count == BUILD_CELL_TOO_SMALL:
+                raise ValueError(
+                    "periodic cell narrower than one neighbour-search radius (2 r_max + skin): "
+                    "too few particles for this grading"
+                )
+            if count >= 0:
+                break
+            cap *= 2
+        hist = np.zeros((cap, HISTORY))
+        if self.count > 0:
+            carry_history(old[0], old[1], old[2], old[3], start, pj, shift, hist)
+        self.pi, self.pj, self.shift, self.hist, self.start = pi, pj, shift, hist, start
+        self.count = int(count)
+        self.s_ref[:] = s
+        self.H_ref_inv = inverse3(H)
+        self.builds += 1
+
+
+def overlapping_particles(s: np.ndarray, r: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """Indices of the particles that overlap another one (each pair reported by its j)."""
+    start = np.zeros(s.shape[0] + 1, dtype=np.int64)
+    cap = max(64, 4 * s.shape[0])
+    while True:
+        pi = np.zeros(cap, dtype=np.int32)
+        pj = np.zeros(cap, dtype=np.int32)
+        shift = np.zeros((cap, 3), dtype=np.int32)
+        count = build_pairs(s, r, H, 0.0, pi, pj, shift, start)
+        if count == BUILD_CELL_TOO_SMALL:
+            raise ValueError("cell too small for the largest particle")
+        if count >= 0:
+            return np.unique(pj[:count])
+        cap *= 2
+
+
+def random_gas(r: np.ndarray, H: np.ndarray, rng: np.random.Generator, max_tries: int = 1000):
+    """Reduced positions of non-overlapping spheres placed at random in the cell."""
+    s = rng.random((r.shape[0], 3))
+    for _ in range(max_tries):
+        bad = overlapping_particles(s, r, H)
+        if bad.size == 0:
+            return s
+        s[bad] = rng.random((bad.size, 3))
+    raise ValueError("could not place the particles without overlap: the cell is too dense")

@@ -1,0 +1,189 @@
+"""Specimen preparation (paper, section 2.3).
+
+Radii drawn from a grading; a non-overlapping gas in a cube; servo-controlled isotropic
+compression to the confining pressure with a high (compaction) friction; friction reduced in
+steps at constant pressure, re-equilibrating after each, until the void ratio reaches its target;
+then the test friction. A friction step that overshoots the target is undone (the state before it
+is restored) and retried with half the step, so the target is approached from above.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..config import Config, ConfigError
+from ..dem import System, material_vector, stress_control
+from ..dem.engine import C_MAXRATE
+from ..dem.neighbours import random_gas
+from ..psd import Grading, ottawa_f65, read_grading, specimen_statistics
+
+Progress = Callable[[str, dict], None]
+
+
+class PreparationError(RuntimeError):
+    """The requested specimen cannot be made (a void ratio out of reach, no equilibrium)."""
+
+
+def grading_from_config(name: str) -> Grading:
+    if name == "ottawa-f65":
+        return ottawa_f65()
+    path = Path(name)
+    if not path.exists():
+        raise ConfigError(f"sample.grading = {name!r}: not 'ottawa-f65' and no such file")
+    return read_grading(path)
+
+
+def build_system(cfg: Config, radii: np.ndarray, H: np.ndarray, s: np.ndarray,
+                 friction_deg: float | None = None) -> System:
+    """A :class:`System` with the configured contact law and numerics."""
+    m = cfg.material
+    mat = material_vector(
+        m.young_Pa, m.stiffness_ratio, m.rolling_stiffness, m.twisting_stiffness,
+        m.friction_deg if friction_deg is None else friction_deg, m.rolling_limit,
+        m.twisting_limit, rolling=m.rolling, twisting=m.twisting,
+    )
+    return System(radii, H, s, mat, m.density_kg_m3, damping=m.damping,
+                  dt_safety=cfg.numerics.dt_safety, skin_factor=cfg.numerics.skin)
+
+
+@dataclass
+class PreparedSpecimen:
+    system: System
+    diameters_mm: np.ndarray
+    info: dict = field(default_factory=dict)
+
+
+def _state(system: System) -> dict:
+    m = system.measure()
+    sig = np.diag(m["stress"])
+    return {"sigma": sig, "p": float(sig.mean()), "e": m["void_ratio"],
+            "unbalanced": m["unbalanced"], "coordination": m["coordination"],
+            "contacts": m["contacts"]}
+
+
+def equilibrate(system: System, ctrl: np.ndarray, target: float, cfg: Config, d50_m: float,
+                stage: str, progress: Progress | None, chunk: int = 1000) -> dict:
+    """Servo to ``target`` (Pa) until stresses and unbalanced force meet the tolerances."""
+    num = cfg.numerics
+    gas_rate = num.gas_strain_per_step / system.dt
+    rho = cfg.material.density_kg_m3
+    steps = 0
+    while True:
+        st = _state(system)
+        p = st["p"]
+        # strain-rate cap: fast while the particles do not touch, then by the inertial number
+        if p <= 1e-6 * target:
+            ctrl[C_MAXRATE] = gas_rate
+        else:
+            ctrl[C_MAXRATE] = min(gas_rate, num.compression_inertial_number / (d50_m * math.sqrt(rho / p)))
+        ok_stress = np.all(np.abs(st["sigma"] / target - 1.0) < num.stress_tolerance)
+        if ok_stress and st["unbalanced"] < num.unbalanced_tolerance:
+            st["steps"] = steps
+            return st
+        if steps >= num.max_stage_steps:
+            raise PreparationError(
+                f"{stage}: no equilibrium after {steps} steps (p = {p / 1e3:.2f} kPa, "
+                f"unbalanced force {st['unbalanced']:.3g}); raise numerics.max_stage_steps"
+            )
+        system.run(chunk, ctrl)
+        steps += chunk
+        if progress:
+            progress(stage, {**st, "steps": system.steps})
+
+
+def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
+    """Make the specimen that ``cfg.sample`` describes; raises PreparationError if impossible."""
+    sc = cfg.sample
+    t_start = time.perf_counter()
+    grading = grading_from_config(sc.grading)
+    rng = np.random.default_rng(np.random.SeedSequence(sc.seed))
+    diameters = grading.draw_diameters(sc.particles, rng, by=sc.draw)
+    radii = diameters * 0.5e-3
+    side = sc.gas_cell_mm * 1e-3
+    solid = float(np.sum(4.0 / 3.0 * np.pi * radii**3))
+    if solid > 0.3 * side**3:
+        raise ConfigError(
+            f"sample.gas_cell_mm = {sc.gas_cell_mm:g}: too small for {sc.particles} particles "
+            f"(solid fraction {solid / side**3:.2f}); allowed: a cell with solid fraction <= 0.3"
+        )
+    H = np.eye(3) * side
+    s = random_gas(radii, H, rng)
+    system = build_system(cfg, radii, H, s, friction_deg=sc.compaction_friction_deg)
+    d50 = specimen_statistics(diameters)["D50_mm"] * 1e-3
+    p0 = sc.pressure_kPa * 1e3
+    ctrl = stress_control(p0, max_rate=cfg.numerics.gas_strain_per_step / system.dt,
+                          gain=cfg.numerics.servo_gain)
+
+    st = equilibrate(system, ctrl, p0, cfg, d50, "compression", progress)
+    stages = [{"stage": "compression", "friction_deg": sc.compaction_friction_deg,
+               "void_ratio": st["e"], "steps": system.steps}]
+    target, tol = sc.void_ratio, sc.void_ratio_tolerance
+    phi = sc.compaction_friction_deg
+    e_loosest = st["e"]
+    if st["e"] < target - tol:
+        raise PreparationError(
+            f"sample.void_ratio = {target:g}: unreachable; compression at "
+            f"{sc.compaction_friction_deg:g} deg friction already gives e = {st['e']:.4f} "
+            f"(friction reduction only densifies; raise sample.compaction_friction_deg)"
+        )
+    step = max(phi / 8.0, 0.5)
+    # stop inside the upper third of the band: the last step then cannot overshoot far
+    while st["e"] > target + tol / 3.0:
+        if phi <= 0.0:
+            raise PreparationError(
+                f"sample.void_ratio = {target:g}: unreachable at {sc.pressure_kPa:g} kPa; "
+                f"friction reduction reached e from {e_loosest:.4f} down to {st['e']:.4f} "
+                f"(frictionless); allowed here: {st['e']:.3f} to {e_loosest:.3f}"
+            )
+        # aim by the secant of e(phi) once two points are known, never more than the step
+        if len(stages) >= 2:
+            de = stages[-2]["void_ratio"] - stages[-1]["void_ratio"]
+            dphi = stages[-2]["friction_deg"] - stages[-1]["friction_deg"]
+            if de > 1e-6 and dphi > 0:
+                aim = 0.8 * (st["e"] - target) * dphi / de
+                step = min(max(aim, 0.05), 2.0 * dphi)
+        saved = system.snapshot()
+        while True:
+            trial = max(phi - step, 0.0)
+            system.set_friction(trial)
+            st_new = equilibrate(system, ctrl, p0, cfg, d50, f"friction {trial:.2f} deg", progress)
+            if st_new["e"] >= target - tol or step < 1e-3:
+                break
+            system.restore(saved)  # overshoot: undo the step and take half of it
+            step *= 0.5
+        phi, st = trial, st_new
+        stages.append({"stage": "friction", "friction_deg": phi, "void_ratio": st["e"],
+                       "steps": system.steps})
+
+    test_phi = cfg.material.friction_deg
+    system.set_friction(test_phi)
+    st = equilibrate(system, ctrl, p0, cfg, d50, f"test friction {test_phi:g} deg", progress)
+    stages.append({"stage": "test friction", "friction_deg": test_phi, "void_ratio": st["e"],
+                   "steps": system.steps})
+    wall = time.perf_counter() - t_start
+    info = {
+        "void_ratio": st["e"],
+        "sigma_kPa": [float(x) / 1e3 for x in st["sigma"]],
+        "p_kPa": st["p"] / 1e3,
+        "coordination": st["coordination"],
+        "unbalanced": st["unbalanced"],
+        "dt_s": system.dt,
+        "steps": system.steps,
+        "wall_s": wall,
+        "particle_steps_per_s": system.steps * system.n / wall,
+        "friction_at_target_deg": phi,
+        "cell_side_mm": [float(x) * 1e3 for x in np.diag(system.H)],
+        "stages": stages,
+        "grading": specimen_statistics(diameters),
+        "grading_curve": grading.statistics(),
+    }
+    if abs(st["e"] - target) > tol:
+        info["warning"] = (f"void ratio {st['e']:.4f} after setting the test friction "
+                           f"{test_phi:g} deg misses the target {target:g} by more than {tol:g}")
+    return PreparedSpecimen(system, diameters, info)

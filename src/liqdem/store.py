@@ -1,0 +1,183 @@
+"""Run directories on disk: ``run.toml`` + CSV tables + an ``.npz`` restart state.
+
+A run directory is created with ``status = "running"`` before any work and marked
+``"complete"`` (or ``"failed"``, with the reason) at the end; every file is written to a
+temporary name and moved into place, so a file is either whole or absent, and an interrupted run
+is never marked done.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+import platform
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import tomli_w
+
+from . import __version__
+from .config import Config, ConfigError, from_dict
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+RUN_FILE = "run.toml"
+STATE_FILE = "state.npz"
+
+
+def _plain(value: Any) -> Any:
+    """Make a value TOML-writable: numpy scalars and arrays to Python, None and NaN dropped."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items() if _plain(v) is not None}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_plain(v) for v in list(value)]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_csv(path: Path, table: pd.DataFrame) -> None:
+    write_atomic(path, table.to_csv(index=False, float_format="%.10g").encode())
+
+
+def write_npz(path: Path, **arrays) -> None:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent)
+    os.close(fd)
+    try:
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def versions() -> dict:
+    import numba
+
+    return {"liqdem": __version__, "python": platform.python_version(), "numpy": np.__version__,
+            "numba": numba.__version__}
+
+
+class RunDir:
+    """One run on disk."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+
+    @property
+    def run_file(self) -> Path:
+        return self.path / RUN_FILE
+
+    def exists(self) -> bool:
+        return self.run_file.exists()
+
+    def read(self) -> dict:
+        try:
+            with self.run_file.open("rb") as fh:
+                return tomllib.load(fh)
+        except FileNotFoundError:
+            raise ConfigError(f"{self.path}: not a liqdem run directory (no {RUN_FILE})") from None
+
+    @property
+    def status(self) -> str | None:
+        return self.read().get("status") if self.exists() else None
+
+    def config(self) -> Config:
+        return from_dict(self.read().get("config", {}))
+
+    @classmethod
+    def create(cls, path: str | Path, kind: str, cfg: Config, force: bool = False,
+               extra: dict | None = None) -> RunDir:
+        """Start a run: refuses to replace a finished run unless ``force``."""
+        run = cls(path)
+        if run.path.exists() and not run.path.is_dir():
+            raise ConfigError(f"-o {run.path}: exists and is not a directory")
+        if run.exists() and not force:
+            status = run.read().get("status")
+            raise ConfigError(
+                f"-o {run.path}: already holds a {status} run; choose another directory or "
+                f"pass --force to replace it"
+            )
+        if run.path.exists() and not run.exists() and any(run.path.iterdir()) and not force:
+            raise ConfigError(f"-o {run.path}: directory is not empty; pass --force to use it")
+        run.path.mkdir(parents=True, exist_ok=True)
+        for stale in (RUN_FILE, STATE_FILE):
+            if force and (run.path / stale).exists():
+                (run.path / stale).unlink()
+        doc = {
+            "kind": kind,
+            "status": "running",
+            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "versions": versions(),
+            "config": cfg.to_dict(),
+        }
+        doc.update(extra or {})
+        run.write(doc)
+        return run
+
+    def write(self, doc: dict) -> None:
+        write_atomic(self.run_file, tomli_w.dumps(_plain(doc)).encode())
+
+    def update(self, **fields) -> dict:
+        doc = self.read()
+        doc.update(fields)
+        self.write(doc)
+        return doc
+
+    def finish(self, summary: dict, **fields) -> dict:
+        return self.update(status="complete", summary=summary, **fields)
+
+    def fail(self, reason: str) -> dict:
+        return self.update(status="failed", reason=reason)
+
+
+def save_state(path: Path, system) -> None:
+    """The restart state of a :class:`liqdem.dem.System` (numpy arrays only, no pickle)."""
+    snap = system.snapshot()
+    write_npz(path, radii=system.r, density=np.array(system.density),
+              damping=np.array(system.damping), skin=np.array(system.skin), **snap)
+
+
+def load_state(path: Path):
+    """Rebuild the :class:`liqdem.dem.System` saved by :func:`save_state`."""
+    from .dem import System
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            snap = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no restart state") from None
+    system = System(snap["radii"], snap["H"], snap["s"], snap["mat"], float(snap["density"]),
+                    damping=float(snap["damping"]), dt=float(snap["clock"][1]))
+    system.skin = float(snap["skin"])
+    system.restore(snap)
+    return system
