@@ -46,3 +46,253 @@ def sample(cfg: Config, out: str | Path, force: bool = False, progress=None) -> 
     curve = info.pop("grading_curve")
     run.finish(info, stages=stages, grading={"specimen": grading, "curve": curve})
     return run
+
+
+# --- specimens ---------------------------------------------------------------------------
+
+def cache_dir() -> Path:
+    """Where default specimens are kept: $LIQDEM_CACHE or ~/.cache/liqdem."""
+    import os
+
+    root = os.environ.get("LIQDEM_CACHE") or Path.home() / ".cache" / "liqdem"
+    return Path(root)
+
+
+def specimen_key(cfg: Config) -> str:
+    """A hash of everything that decides a specimen (sample, material, numerics)."""
+    import hashlib
+    import json
+
+    d = cfg.to_dict()
+    key = {k: d[k] for k in ("sample", "material", "numerics")}
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def cached_specimen(cfg: Config, progress=None, message=None) -> RunDir:
+    """The specimen of ``cfg`` from the cache, prepared there first if it is not yet."""
+    path = cache_dir() / "specimens" / specimen_key(cfg)
+    run = RunDir(path)
+    if run.exists() and run.status == "complete":
+        if message:
+            message(f"using the cached specimen {path}")
+        return run
+    if message:
+        message(f"preparing the specimen once into the cache {path} (reused by later runs)")
+    return sample(cfg, path, force=True, progress=progress)
+
+
+def load_specimen(path: str | Path, cfg: Config | None = None):
+    """(system, specimen config) of a finished ``liqdem sample`` run.
+
+    With ``cfg``, its material (friction, damping, contact parameters) replaces the specimen's:
+    a test may use another friction than the preparation, as in the paper.
+    """
+    from .config import ConfigError
+    from .protocols.prepare import build_material
+    from .store import load_state
+
+    run = RunDir(path)
+    doc = run.read()
+    if doc.get("kind") != "sample":
+        raise ConfigError(f"SAMPLE {path}: is a {doc.get('kind')} run, not a sample")
+    if doc.get("status") != "complete":
+        raise ConfigError(f"SAMPLE {path}: status {doc.get('status')}, not complete")
+    system = load_state(run.path / STATE_FILE)
+    spec_cfg = run.config()
+    if cfg is not None:
+        system.mat[:] = build_material(cfg)
+        system.damping = cfg.material.damping
+    return system, spec_cfg
+
+
+def specimen_d50(system) -> float:
+    from .psd import specimen_statistics
+
+    return specimen_statistics(2e3 * system.r)["D50_mm"] * 1e-3
+
+
+# --- tests ----------------------------------------------------------------------------------
+
+def _write_cyclic(run: RunDir, test, cfg: Config) -> None:
+    cycles = pd.DataFrame(test.cycles)
+    write_csv(run.path / "cycles.csv", cycles)
+    obs = test.observe()
+    step = max(1, int(round(cfg.cyclic.samples_per_cycle / cfg.cyclic.timeseries_per_cycle)))
+    write_csv(run.path / "timeseries.csv", obs.iloc[::step].reset_index(drop=True))
+
+
+def _checkpoint(run: RunDir, test) -> None:
+    from .store import write_npz
+
+    snap = test.system.snapshot()
+    st = {f"test_{k}": v for k, v in test.state().items()}
+    write_npz(run.path / "checkpoint.npz", radii=test.system.r,
+              density=np.array(test.system.density), damping=np.array(test.system.damping),
+              skin=np.array(test.system.skin), **snap, **st)
+
+
+def cyclic(cfg: Config, specimen: str | Path | None, out: str | Path, force: bool = False,
+           reference: str | Path | None = None, progress=None, message=None) -> RunDir:
+    """A strain-controlled cyclic test (``liqdem cyclic``); checkpointed after every cycle."""
+    from .protocols.triaxial import CyclicTest
+
+    if specimen is None:
+        specimen = cached_specimen(cfg, progress=progress, message=message).path
+    q_ref, ref_note = _reference_q(reference, cfg.cyclic.strain_pct)
+    system, spec_cfg = load_specimen(specimen, cfg)
+    test = CyclicTest(system, cfg.cyclic.strain_pct, cfg.cyclic.frequency_Hz,
+                      cfg.cyclic.max_cycles, cfg.cyclic.delta_f, cfg.cyclic.samples_per_cycle)
+    extra = {"specimen": str(Path(specimen)), "reference": ref_note}
+    run = RunDir.create(out, "cyclic", cfg, force=force, extra=extra)
+    return _run_cyclic(run, test, cfg, q_ref, progress)
+
+
+def resume_cyclic(out: str | Path, progress=None, max_cycles: int | None = None) -> RunDir:
+    """Continue an interrupted ``liqdem cyclic`` run from its last checkpoint."""
+    from .config import ConfigError
+    from .protocols.triaxial import CyclicTest
+    from .store import load_state
+
+    run = RunDir(out)
+    doc = run.read()
+    if doc.get("kind") != "cyclic":
+        raise ConfigError(f"--resume {out}: is a {doc.get('kind')} run, not a cyclic one")
+    cfg = run.config()
+    if max_cycles is not None:
+        cfg = cfg.replace("cyclic", max_cycles=max_cycles)
+        run.update(config=cfg.to_dict())
+    elif doc.get("status") == "complete":
+        return run
+    ck = run.path / "checkpoint.npz"
+    q_ref, _ = _reference_q(doc.get("reference", {}).get("path"), cfg.cyclic.strain_pct)
+    if ck.exists():
+        system = load_state(ck)
+        with np.load(ck, allow_pickle=False) as z:
+            st = {k[5:]: z[k] for k in z.files if k.startswith("test_")}
+        test = CyclicTest(system, cfg.cyclic.strain_pct, cfg.cyclic.frequency_Hz,
+                          cfg.cyclic.max_cycles, cfg.cyclic.delta_f, cfg.cyclic.samples_per_cycle)
+        test.load_state(st)
+    else:  # interrupted before the first cycle ended: start again from the specimen
+        system, _ = load_specimen(doc["specimen"], cfg)
+        test = CyclicTest(system, cfg.cyclic.strain_pct, cfg.cyclic.frequency_Hz,
+                          cfg.cyclic.max_cycles, cfg.cyclic.delta_f, cfg.cyclic.samples_per_cycle)
+    run.update(status="running")
+    return _run_cyclic(run, test, cfg, q_ref, progress)
+
+
+def _reference_q(reference, strain_pct):
+    """q of the monotonic backbone at the test amplitude, or None (first cycle is used)."""
+    from .config import ConfigError
+
+    if reference is None:
+        return None, {"kind": "first cycle", "path": None}
+    ref = RunDir(reference)
+    doc = ref.read()
+    if doc.get("kind") != "monotonic" or doc.get("status") != "complete":
+        raise ConfigError(f"--reference {reference}: not a complete monotonic run")
+    ts = pd.read_csv(ref.path / "timeseries.csv")
+    if ts["eps_zz_pct"].max() < strain_pct:
+        raise ConfigError(
+            f"--reference {reference}: reaches {ts['eps_zz_pct'].max():.3g} % axial strain, "
+            f"less than the amplitude {strain_pct:g} %")
+    q = float(np.interp(strain_pct, ts["eps_zz_pct"], ts["q_kPa"]))
+    return q, {"kind": "monotonic backbone", "path": str(Path(reference)), "q_ref_kPa": q}
+
+
+def _run_cyclic(run: RunDir, test, cfg: Config, q_ref, progress) -> RunDir:
+    import time
+
+    d50 = specimen_d50(test.system)
+    inertial = test.inertial_number(d50)
+    t_wall = time.perf_counter()
+    steps0 = test.system.steps
+    wall_before = run.read().get("wall_s_before", 0.0)
+    try:
+        while not test.finished:
+            def tick(frac, n=len(test.cycles) + 1):
+                if progress:
+                    elapsed = time.perf_counter() - t_wall
+                    rate = (test.system.steps - steps0) / max(elapsed, 1e-9)
+                    progress("cyclic", {"cycle": n, "fraction": frac - (n - 1),
+                                        "ratio": test.cycles[-1]["q_max_ratio"] if test.cycles else 1.0,
+                                        "steps_per_s": rate, "max_cycles": test.max_cycles,
+                                        "steps_per_cycle": test.steps_per_cycle})
+            test.run_cycle(on_chunk=tick)
+            _write_cyclic(run, test, cfg)
+            _checkpoint(run, test)
+            run.update(cycles_done=len(test.cycles),
+                       wall_s_before=wall_before + time.perf_counter() - t_wall)
+    except BaseException as exc:
+        run.update(status="interrupted", reason=f"{type(exc).__name__}: {exc}",
+                   wall_s_before=wall_before + time.perf_counter() - t_wall)
+        raise
+    wall = wall_before + time.perf_counter() - t_wall
+    n_u = test.n_liquefied
+    summary = {
+        "strain_pct": cfg.cyclic.strain_pct,
+        "frequency_Hz": cfg.cyclic.frequency_Hz,
+        "p0_kPa": test.p0 / 1e3,
+        "e0": (test.volume0 - test.solid) / test.solid,
+        "N_U": n_u if n_u is not None else "censored",
+        "censored": n_u is None,
+        "cycles_run": len(test.cycles),
+        "max_cycles": test.max_cycles,
+        "q_max_1_kPa": test.cycles[0]["q_max_kPa"],
+        "inertial_number": inertial,
+        "dt_s": test.system.dt,
+        "steps": test.system.steps - test.step0,
+        "steps_per_cycle": test.steps_per_cycle,
+        "wall_s": wall,
+        "particles": test.system.n,
+    }
+    cycles = pd.DataFrame(test.cycles)
+    if q_ref is not None:
+        cycles["delta_s"] = cycles["q_max_kPa"] / q_ref
+    else:
+        cycles["delta_s"] = cycles["q_max_ratio"]
+    write_csv(run.path / "cycles.csv", cycles)
+    from .store import save_state
+
+    save_state(run.path / STATE_FILE, test.system)
+    (run.path / "checkpoint.npz").unlink(missing_ok=True)
+    warnings = []
+    if inertial > cfg.numerics.quasi_static_inertial_number:
+        warnings.append(f"inertial number {inertial:.2e} exceeds the quasi-static limit "
+                        f"{cfg.numerics.quasi_static_inertial_number:g}")
+    run.finish(summary, warnings=warnings)
+    return run
+
+
+def monotonic(cfg: Config, specimen: str | Path, out: str | Path, force: bool = False,
+              progress=None) -> RunDir:
+    """A monotonic triaxial compression (``liqdem monotonic``)."""
+    import time
+
+    from .protocols.triaxial import MonotonicTest
+
+    system, _ = load_specimen(specimen, cfg)
+    mc = cfg.monotonic
+    test = MonotonicTest(system, mc.rate_pct_s, drained=mc.drained,
+                         servo_gain=cfg.numerics.servo_gain, samples=mc.samples,
+                         target_pct=mc.strain_pct)
+    run = RunDir.create(out, "monotonic", cfg, force=force, extra={"specimen": str(Path(specimen))})
+    t_wall = time.perf_counter()
+    try:
+        test.run(on_chunk=(lambda f: progress("monotonic", {"fraction": f})) if progress else None)
+    except BaseException as exc:
+        run.update(status="interrupted", reason=f"{type(exc).__name__}: {exc}")
+        raise
+    obs = test.observe()
+    write_csv(run.path / "timeseries.csv", obs)
+    summary = test.summary()
+    from .dem import inertial_number
+
+    summary.update({
+        "drained": mc.drained, "rate_pct_s": mc.rate_pct_s, "p0_kPa": test.p0 / 1e3,
+        "e0": float(obs["void_ratio"].iloc[0]),
+        "inertial_number": inertial_number(mc.rate_pct_s / 100, specimen_d50(system),
+                                           system.density, test.p0),
+        "dt_s": system.dt, "steps": system.steps, "wall_s": time.perf_counter() - t_wall,
+    })
+    run.finish(summary)
+    return run

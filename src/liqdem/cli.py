@@ -32,15 +32,21 @@ class RunFailed(click.ClickException):
         click.echo(f"failed: {self.message}", err=True)
 
 
-def _config(config_file, sets, **cli_values):
-    """Defaults < --config file < --set < explicit options."""
+def _config(config_file, sets, base=None, **cli_values):
+    """Defaults (or a specimen's config) < --config file < --set < explicit options."""
     from .config import load, parse_set
 
     overrides = parse_set(sets)
     for key, value in cli_values.items():
         if value is not None:
             overrides[key] = value
-    return load(config_file, overrides)
+    return load(config_file, overrides, base=base)
+
+
+def _specimen_config(specimen):
+    from .store import RunDir
+
+    return RunDir(specimen).read().get("config", {}) if specimen else None
 
 
 def emit(rows: list[dict], fmt: str, title: str | None = None) -> None:
@@ -148,6 +154,114 @@ def sample(pressure, void_ratio, particles, seed, grading, friction, output, con
     if "warning" in s:
         click.echo(f"warning: {s['warning']}", err=True)
     emit([row], fmt, title="specimen")
+
+
+def _cyclic_progress(stage, st):
+    return (f"[cyclic] cycle {st['cycle']:>4d}/{st['max_cycles']} ({100 * st['fraction']:3.0f} %)  "
+            f"q_max/q_max,1 {st['ratio']:.3f}  {st['steps_per_s']:,.0f} steps/s  "
+            f"{st['steps_per_cycle'] / max(st['steps_per_s'], 1e-9) / 60:.1f} min/cycle")
+
+
+def _next_free(path):
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.exists():
+        return p
+    k = 2
+    while Path(f"{p}-{k}").exists():
+        k += 1
+    return Path(f"{p}-{k}")
+
+
+@main.command()
+@click.argument("specimen", required=False, type=click.Path())
+@click.option("--strain", type=float, help="axial strain amplitude, percent [0.1]")
+@click.option("--frequency", type=float, help="loading frequency, Hz [0.0083]")
+@click.option("--max-cycles", type=int, help="cycle cap; a run that does not liquefy is censored [200]")
+@click.option("--friction", type=float, help="test friction angle, degrees [the specimen's]")
+@click.option("--reference", type=click.Path(), help="monotonic run: delta_s from its backbone")
+@click.option("-o", "--output", type=click.Path(), help="run directory [runs/cyclic-<strain>pct]")
+@click.option("--resume", "resume_dir", type=click.Path(), help="continue an interrupted run")
+@click.option("--config", "config_file", type=click.Path(), help="TOML file with any parameter")
+@click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE", help="override a key")
+@click.option("--force", is_flag=True, help="replace an existing run directory")
+@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
+@click.option("-q", "--quiet", is_flag=True, help="no progress on stderr")
+def cyclic(specimen, strain, frequency, max_cycles, friction, reference, output, resume_dir,
+           config_file, sets, force, fmt, quiet):
+    """Strain-controlled cyclic undrained (constant-volume) test to liquefaction.
+
+    Without SPECIMEN the default specimen (the paper's: 3000 particles, 100 kPa, e = 0.608) is
+    prepared once and reused from a cache.
+    """
+    from . import api
+    from .progress import Reporter
+
+    if resume_dir:
+        with Reporter(_cyclic_progress, quiet=quiet) as rep:
+            run = _guard(api.resume_cyclic, resume_dir, progress=rep, max_cycles=max_cycles)
+    else:
+        base = _guard(_specimen_config, specimen)
+        cfg = _guard(_config, config_file, sets, base=base, **{
+            "cyclic.strain_pct": strain, "cyclic.frequency_Hz": frequency,
+            "cyclic.max_cycles": max_cycles, "material.friction_deg": friction,
+        })
+        out = output or _next_free(f"runs/cyclic-{cfg.cyclic.strain_pct:g}pct")
+        with Reporter(_cyclic_progress, quiet=quiet) as rep:
+            rep.message(f"writing to {out}")
+            run = _guard(api.cyclic, cfg, specimen, out, force=force, reference=reference,
+                         progress=_DualReporter(rep), message=rep.message)
+    doc = run.read()
+    s = doc["summary"]
+    for w in doc.get("warnings", []):
+        click.echo(f"warning: {w}", err=True)
+    row = {"run": str(run.path), "strain_pct": s["strain_pct"], "p0_kPa": s["p0_kPa"],
+           "e0": s["e0"], "N_U": s["N_U"], "cycles_run": s["cycles_run"],
+           "q_max_1_kPa": s["q_max_1_kPa"], "inertial_number": s["inertial_number"],
+           "steps": s["steps"], "wall_s": s["wall_s"]}
+    emit([row], fmt, title="cyclic test")
+
+
+class _DualReporter:
+    """One reporter for both stages of a default run: specimen preparation, then the test."""
+
+    def __init__(self, rep):
+        self.rep = rep
+
+    def __call__(self, stage, info):
+        self.rep.format = _cyclic_progress if stage == "cyclic" else _sample_progress
+        self.rep(stage, info)
+
+
+@main.command()
+@click.argument("specimen", type=click.Path())
+@click.option("--strain", type=float, help="final axial strain, percent [1.0]")
+@click.option("--rate", type=float, help="axial strain rate, percent per second [0.0052]")
+@click.option("--drained", is_flag=True, default=None, help="lateral stresses held at p0")
+@click.option("--friction", type=float, help="test friction angle, degrees [the specimen's]")
+@click.option("-o", "--output", required=True, type=click.Path(), help="run directory")
+@click.option("--config", "config_file", type=click.Path(), help="TOML file with any parameter")
+@click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE", help="override a key")
+@click.option("--force", is_flag=True, help="replace an existing run directory")
+@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
+@click.option("-q", "--quiet", is_flag=True, help="no progress on stderr")
+def monotonic(specimen, strain, rate, drained, friction, output, config_file, sets, force, fmt,
+              quiet):
+    """Monotonic triaxial compression: undrained (constant volume) or --drained."""
+    from . import api
+    from .progress import Reporter
+
+    base = _guard(_specimen_config, specimen)
+    cfg = _guard(_config, config_file, sets, base=base, **{
+        "monotonic.strain_pct": strain, "monotonic.rate_pct_s": rate,
+        "monotonic.drained": drained, "material.friction_deg": friction,
+    })
+    fmt_progress = lambda stage, st: f"[monotonic] {100 * st['fraction']:5.1f} %"  # noqa: E731
+    with Reporter(fmt_progress, quiet=quiet) as rep:
+        run = _guard(api.monotonic, cfg, specimen, output, force=force, progress=rep)
+    s = run.read()["summary"]
+    emit([{"run": str(run.path), **s}], fmt, title="monotonic test")
 
 
 if __name__ == "__main__":  # pragma: no cover

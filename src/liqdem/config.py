@@ -79,7 +79,30 @@ class Numerics:
     max_stage_steps: int = _f(400_000, "give up a stage (compression, one friction step) after this many steps", 1000, None)
 
 
-SECTIONS: dict[str, type] = {"material": Material, "sample": Sample, "numerics": Numerics}
+@dataclass
+class Cyclic:
+    """Strain-controlled cyclic test at constant volume (paper, eq. 1-2)."""
+
+    strain_pct: float = _f(0.1, "axial strain amplitude eps_max", 0, 20, True)
+    frequency_Hz: float = _f(0.0083, "loading frequency f", 0, None, True)
+    max_cycles: int = _f(200, "cycle cap: a run that has not liquefied by then is censored", 1, None)
+    delta_f: float = _f(0.1, "liquefaction onset: q_max(N) <= delta_f q_max(1)", 0, 1, True)
+    samples_per_cycle: int = _f(400, "recorded states per cycle (cycle figures)", 20, None)
+    timeseries_per_cycle: int = _f(100, "rows per cycle kept in timeseries.csv", 4, None)
+
+
+@dataclass
+class Monotonic:
+    """Monotonic triaxial compression (backbone curve)."""
+
+    strain_pct: float = _f(1.0, "final axial strain", 0, 50, True)
+    rate_pct_s: float = _f(0.0052, "axial strain rate (default: the peak rate of a 0.1 % cycle at 0.0083 Hz)", 0, None, True)
+    drained: bool = _f(False, "lateral stresses held at the confining pressure instead of constant volume")
+    samples: int = _f(2000, "recorded states over the test", 20, None)
+
+
+SECTIONS: dict[str, type] = {"material": Material, "sample": Sample, "numerics": Numerics,
+                             "cyclic": Cyclic, "monotonic": Monotonic}
 
 
 @dataclass
@@ -87,6 +110,8 @@ class Config:
     material: Material = field(default_factory=Material)
     sample: Sample = field(default_factory=Sample)
     numerics: Numerics = field(default_factory=Numerics)
+    cyclic: Cyclic = field(default_factory=Cyclic)
+    monotonic: Monotonic = field(default_factory=Monotonic)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -173,22 +198,30 @@ def from_dict(data: dict, sections: dict[str, type] | None = None) -> Config:
     return Config(**built)
 
 
-def load(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Config:
-    """Defaults, then the TOML file, then ``overrides`` ({"section.key": value})."""
-    data: dict = {}
+def load(path: str | Path | None = None, overrides: dict[str, Any] | None = None,
+         base: dict | None = None) -> Config:
+    """Defaults (or ``base``, e.g. a specimen's config), then the TOML file, then ``overrides``
+    ({"section.key": value})."""
+    import copy
+
+    data: dict = copy.deepcopy(base) if base else {}
     if path is not None:
         p = Path(path)
         try:
             with p.open("rb") as fh:
-                data = tomllib.load(fh)
+                filed = tomllib.load(fh)
         except FileNotFoundError:
             raise ConfigError(f"--config {p}: no such file") from None
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"--config {p}: not valid TOML ({exc})") from None
         # a run's saved run.toml holds the config under [config]
-        if "config" in data and isinstance(data["config"], dict):
-            data = data["config"]
-        data = {k: v for k, v in data.items() if k in SECTIONS or k not in ("kind", "liqdem")}
+        if "config" in filed and isinstance(filed["config"], dict):
+            filed = filed["config"]
+        for section, table in filed.items():
+            if isinstance(table, dict) and isinstance(data.get(section), dict):
+                data[section].update(table)
+            else:
+                data[section] = table
     for dotted, value in (overrides or {}).items():
         if "." not in dotted:
             raise ConfigError(f"--set {dotted}: expected section.key=value")

@@ -39,15 +39,21 @@ def grading_from_config(name: str) -> Grading:
     return read_grading(path)
 
 
-def build_system(cfg: Config, radii: np.ndarray, H: np.ndarray, s: np.ndarray,
-                 friction_deg: float | None = None) -> System:
-    """A :class:`System` with the configured contact law and numerics."""
+def build_material(cfg: Config, friction_deg: float | None = None) -> np.ndarray:
+    """The kernels' material vector of the configured contact law."""
     m = cfg.material
-    mat = material_vector(
+    return material_vector(
         m.young_Pa, m.stiffness_ratio, m.rolling_stiffness, m.twisting_stiffness,
         m.friction_deg if friction_deg is None else friction_deg, m.rolling_limit,
         m.twisting_limit, rolling=m.rolling, twisting=m.twisting,
     )
+
+
+def build_system(cfg: Config, radii: np.ndarray, H: np.ndarray, s: np.ndarray,
+                 friction_deg: float | None = None) -> System:
+    """A :class:`System` with the configured contact law and numerics."""
+    m = cfg.material
+    mat = build_material(cfg, friction_deg)
     return System(radii, H, s, mat, m.density_kg_m3, damping=m.damping,
                   dt_safety=cfg.numerics.dt_safety, skin_factor=cfg.numerics.skin)
 

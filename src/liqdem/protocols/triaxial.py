@@ -1,0 +1,250 @@
+"""Triaxial tests on a prepared specimen (paper, section 2.4).
+
+Undrained conditions are modelled by constant volume: eps_xx = eps_yy = -eps_zz / 2 (eq. 1).
+Strains are compression-positive logarithmic strains of the cell, eps_kk = -ln(H_kk / H0_kk);
+stresses are compression-positive, p = tr(sigma)/3, q = sigma_zz - (sigma_xx + sigma_yy)/2.
+
+* :class:`CyclicTest`: eps_zz_dot = eps_max 2 pi f cos(2 pi f t) (eq. 2); one row per cycle and
+  the liquefaction criterion q_max(N) <= delta_f q_max(1) (N_U), or censoring at a cycle cap.
+* :class:`MonotonicTest`: compression at a constant strain rate, at constant volume (undrained)
+  or with the lateral stresses servoed at the confining pressure (drained).
+
+Both advance in chunks; between chunks the driver records, checks the stop criterion and can
+checkpoint (:meth:`state` / ``from_state``), so an interrupted test resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import pandas as pd
+
+from ..dem import SAMPLE_FIELDS, System, inertial_number, strain_control, stress_control
+
+COL = {name: k for k, name in enumerate(SAMPLE_FIELDS)}
+TABLE_AMPLITUDES_PCT = (0.07, 0.075, 0.1, 0.2, 0.22, 0.3, 0.4)
+
+
+def observables(samples: np.ndarray, H0_diag: np.ndarray, volume0: float, solid_volume: float,
+                n_particles: int) -> pd.DataFrame:
+    """Strains (%), stresses (kPa), void ratio and coordination from the engine's sample rows."""
+    strain = -np.log(samples[:, [COL["Hxx"], COL["Hyy"], COL["Hzz"]]] / H0_diag) * 100.0
+    sxx, syy, szz = (samples[:, COL[c]] / 1e3 for c in ("sxx", "syy", "szz"))
+    vol = np.prod(samples[:, [COL["Hxx"], COL["Hyy"], COL["Hzz"]]], axis=1)
+    return pd.DataFrame({
+        "t_s": samples[:, COL["t"]],
+        "eps_zz_pct": strain[:, 2],
+        "eps_v_pct": strain.sum(axis=1),
+        "q_kPa": szz - 0.5 * (sxx + syy),
+        "p_kPa": (sxx + syy + szz) / 3.0,
+        "sxx_kPa": sxx, "syy_kPa": syy, "szz_kPa": szz,
+        "void_ratio": (vol - solid_volume) / solid_volume,
+        "coordination": 2.0 * samples[:, COL["contacts"]] / n_particles,
+        "unbalanced": samples[:, COL["unbalanced"]],
+    })
+
+
+def liquefaction_cycle(q_max, delta_f: float = 0.1) -> int | None:
+    """N_U: the first cycle (1-based) whose q_max <= delta_f * q_max of the first; None if none."""
+    q = np.asarray(q_max, dtype=float)
+    if q.size == 0 or not q[0] > 0:
+        return None
+    hit = np.nonzero(q <= delta_f * q[0])[0]
+    return int(hit[0]) + 1 if hit.size else None
+
+
+def cycle_row(obs: pd.DataFrame, p0_kPa: float) -> dict:
+    """The figures of one loading cycle from its observations."""
+    q = obs["q_kPa"].to_numpy()
+    p = obs["p_kPa"].to_numpy()
+    eps = obs["eps_zz_pct"].to_numpy()
+    kmax = int(np.argmax(q))
+    kmin = int(np.argmin(q))
+    deps = eps[kmax] - eps[kmin]
+    area = float(np.sum(0.5 * (q[1:] + q[:-1]) * np.diff(eps)) / 100.0)  # kPa x strain = kJ/m3
+    return {
+        "q_max_kPa": float(q[kmax]),
+        "q_min_kPa": float(q[kmin]),
+        "p_at_qmax_kPa": float(p[kmax]),
+        "p_at_qmin_kPa": float(p[kmin]),
+        "p_end_kPa": float(p[-1]),
+        "r_u": 1.0 - float(p[-1]) / p0_kPa,
+        "r_u_max": 1.0 - float(p.min()) / p0_kPa,
+        "loop_area_kJ_m3": area,
+        "secant_modulus_MPa": float((q[kmax] - q[kmin]) / deps * 100.0 / 1e3) if deps != 0 else math.nan,
+        "asymmetry": float(-q[kmin] / q[kmax]) if q[kmax] != 0 else math.nan,
+    }
+
+
+class _Test:
+    """What both tests share: the system, the reference state and the recorded samples."""
+
+    def __init__(self, system: System, sample_every: int):
+        self.system = system
+        self.sample_every = int(sample_every)
+        self.H0 = np.diag(system.H).copy()
+        self.volume0 = system.volume
+        self.solid = float(np.sum(4.0 / 3.0 * np.pi * system.r**3))
+        m = system.measure()
+        self.p0 = float(np.trace(m["stress"]) / 3.0)
+        self.t0 = system.t
+        self.samples = np.zeros((0, len(SAMPLE_FIELDS)))
+
+    def observe(self, samples: np.ndarray | None = None) -> pd.DataFrame:
+        rows = self.samples if samples is None else samples
+        return observables(rows, self.H0, self.volume0, self.solid, self.system.n)
+
+    def _base_state(self) -> dict:
+        return {"H0": self.H0, "volume0": np.array(self.volume0), "p0": np.array(self.p0),
+                "t0": np.array(self.t0), "samples": self.samples,
+                "sample_every": np.array(self.sample_every)}
+
+    def _load_base(self, st: dict) -> None:
+        self.H0 = np.array(st["H0"])
+        self.volume0 = float(st["volume0"])
+        self.p0 = float(st["p0"])
+        self.t0 = float(st["t0"])
+        self.samples = np.array(st["samples"])
+        self.sample_every = int(st["sample_every"])
+
+
+class CyclicTest(_Test):
+    """Strain-controlled cyclic test at constant volume."""
+
+    def __init__(self, system: System, amplitude_pct: float, frequency_hz: float,
+                 max_cycles: int, delta_f: float = 0.1, samples_per_cycle: int = 400):
+        steps_per_cycle = 1.0 / frequency_hz / system.dt
+        super().__init__(system, max(1, int(steps_per_cycle / samples_per_cycle)))
+        self.amplitude = amplitude_pct / 100.0
+        self.frequency = frequency_hz
+        self.max_cycles = int(max_cycles)
+        self.delta_f = delta_f
+        self.cycles: list[dict] = []
+        self.steps_per_cycle = steps_per_cycle
+        self.step0 = system.steps
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.frequency
+
+    def controller(self) -> np.ndarray:
+        omega = 2.0 * math.pi * self.frequency
+        a = self.amplitude * omega
+        return strain_control(amplitude=(-0.5 * a, -0.5 * a, a), omega=omega, t0=self.t0)
+
+    def max_strain_rate(self) -> float:
+        return self.amplitude * 2.0 * math.pi * self.frequency
+
+    def inertial_number(self, d50_m: float) -> float:
+        return inertial_number(self.max_strain_rate(), d50_m, self.system.density, self.p0)
+
+    @property
+    def n_liquefied(self) -> int | None:
+        return liquefaction_cycle([c["q_max_kPa"] for c in self.cycles], self.delta_f)
+
+    @property
+    def finished(self) -> bool:
+        return self.n_liquefied is not None or len(self.cycles) >= self.max_cycles
+
+    def run_cycle(self, chunks: int = 40, on_chunk: Callable[[float], None] | None = None) -> dict:
+        """Run the next whole cycle and return its row (also appended to ``cycles``)."""
+        n = len(self.cycles) + 1
+        ctrl = self.controller()
+        dt = self.system.dt
+        # the cycle ends on the step that crosses t_end (global step count, so resume is exact)
+        end_step = self.step0 + int(math.ceil(n * self.period / dt - 1e-9))
+        step_chunk = max(1, int(self.steps_per_cycle / chunks))
+        while self.system.steps < end_step:
+            todo = min(step_chunk, end_step - self.system.steps)
+            rows = self.system.run(todo, ctrl, sample_every=self.sample_every)
+            if rows.shape[0]:
+                self.samples = np.concatenate([self.samples, rows])
+            if on_chunk:
+                on_chunk((self.system.t - self.t0) / self.period)
+        # cycle boundaries: the state at the end is sampled by the next cycle's first row
+        final = self.system.measure()
+        end_row = self._row_from_measure(final)
+        t = self.samples[:, COL["t"]]
+        inside = (t >= self.t0 + (n - 1) * self.period - 0.5 * dt)
+        rows = np.concatenate([self.samples[inside], end_row[None, :]])
+        row = {"cycle": n, **cycle_row(self.observe(rows), self.p0 / 1e3)}
+        q_ref = self.cycles[0]["q_max_kPa"] if self.cycles else row["q_max_kPa"]
+        row["q_max_ratio"] = row["q_max_kPa"] / q_ref if q_ref else math.nan
+        self.cycles.append(row)
+        return row
+
+    def _row_from_measure(self, m: dict) -> np.ndarray:
+        row = np.zeros(len(SAMPLE_FIELDS))
+        row[COL["t"]] = self.system.t
+        row[COL["Hxx"]], row[COL["Hyy"]], row[COL["Hzz"]] = np.diag(self.system.H)
+        sig = m["stress"]
+        row[COL["sxx"]], row[COL["syy"]], row[COL["szz"]] = np.diag(sig)
+        row[COL["sxy"]], row[COL["sxz"]], row[COL["syz"]] = sig[0, 1], sig[0, 2], sig[1, 2]
+        row[COL["contacts"]] = m["contacts"]
+        row[COL["unbalanced"]] = m["unbalanced"]
+        return row
+
+    def state(self) -> dict:
+        st = self._base_state()
+        st["step0"] = np.array(self.step0)
+        st["cycles"] = pd.DataFrame(self.cycles).to_numpy(dtype=float) if self.cycles else np.zeros((0, 0))
+        st["cycle_columns"] = np.array(list(self.cycles[0]) if self.cycles else [], dtype="U32")
+        return st
+
+    def load_state(self, st: dict) -> None:
+        self._load_base(st)
+        self.step0 = int(st["step0"])
+        cols = [str(c) for c in st["cycle_columns"]]
+        self.cycles = []
+        for values in np.atleast_2d(st["cycles"]) if len(cols) else []:
+            row = dict(zip(cols, (float(v) for v in values)))
+            row["cycle"] = int(row["cycle"])
+            self.cycles.append(row)
+
+
+class MonotonicTest(_Test):
+    """Axial compression at a constant strain rate, undrained (constant volume) or drained."""
+
+    def __init__(self, system: System, rate_pct_s: float, drained: bool = False,
+                 servo_gain: float = 0.1, samples: int = 2000, target_pct: float = 1.0):
+        steps = target_pct / rate_pct_s / system.dt
+        super().__init__(system, max(1, int(steps / samples)))
+        self.rate = rate_pct_s / 100.0
+        self.drained = drained
+        self.gain = servo_gain
+        self.target = target_pct / 100.0
+
+    def controller(self) -> np.ndarray:
+        if self.drained:
+            return stress_control(self.p0, max_rate=10.0 * self.rate, gain=self.gain,
+                                  axes=(True, True, False), rate=(0.0, 0.0, self.rate))
+        return strain_control(rate=(-0.5 * self.rate, -0.5 * self.rate, self.rate))
+
+    def run(self, chunks: int = 100, on_chunk: Callable[[float], None] | None = None) -> None:
+        ctrl = self.controller()
+        total = int(math.ceil(self.target / self.rate / self.system.dt))
+        done0 = self.system.steps
+        chunk = max(1, total // chunks)
+        while self.system.steps - done0 < total:
+            todo = min(chunk, total - (self.system.steps - done0))
+            rows = self.system.run(todo, ctrl, sample_every=self.sample_every)
+            if rows.shape[0]:
+                self.samples = np.concatenate([self.samples, rows])
+            if on_chunk:
+                on_chunk((self.system.steps - done0) / total)
+
+    def summary(self) -> dict:
+        obs = self.observe()
+        eps = obs["eps_zz_pct"].to_numpy()
+        q = obs["q_kPa"].to_numpy()
+        out = {"q_peak_kPa": float(q.max()), "eps_at_peak_pct": float(eps[int(np.argmax(q))])}
+        for a in TABLE_AMPLITUDES_PCT:
+            if eps.max() >= a:
+                out[f"q_at_{a:g}pct_kPa"] = float(np.interp(a, eps, q))
+        small = eps <= max(0.002, eps[min(5, len(eps) - 1)])
+        if small.sum() >= 3:
+            slope = np.polyfit(eps[small] / 100.0, q[small], 1)[0]
+            out["initial_stiffness_MPa"] = float(slope / 1e3)
+        return out
