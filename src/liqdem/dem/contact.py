@@ -46,9 +46,9 @@ def material_vector(young, nu, alpha_r, alpha_tw, friction_deg, eta_r, eta_tw, r
 
 
 @jit(inline="always")
-def _rotate(h, o, ax0, ax1, ax2, tw0, tw1, tw2):
-    """v -= v x a; v -= v x t for the 3-vector stored at h[o:o+3] (YADE's ScGeom::rotate)."""
-    v0, v1, v2 = h[o], h[o + 1], h[o + 2]
+def _rotate(h, p, o, ax0, ax1, ax2, tw0, tw1, tw2):
+    """v -= v x a; v -= v x t for the 3-vector at h[p, o:o+3] (YADE's ScGeom::rotate)."""
+    v0, v1, v2 = h[p, o], h[p, o + 1], h[p, o + 2]
     c0 = v1 * ax2 - v2 * ax1
     c1 = v2 * ax0 - v0 * ax2
     c2 = v0 * ax1 - v1 * ax0
@@ -58,86 +58,88 @@ def _rotate(h, o, ax0, ax1, ax2, tw0, tw1, tw2):
     c0 = v1 * tw2 - v2 * tw1
     c1 = v2 * tw0 - v0 * tw2
     c2 = v0 * tw1 - v1 * tw0
-    h[o] = v0 - c0
-    h[o + 1] = v1 - c1
-    h[o + 2] = v2 - c2
+    h[p, o] = v0 - c0
+    h[p, o + 1] = v1 - c1
+    h[p, o + 2] = v2 - c2
 
 
 @jit(inline="always")
-def linear_rolling_law(h, ri, rj, overlap, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n, dt, mat):
-    """One contact: update its history row ``h`` and return the force on j and the moment on j.
+def linear_rolling_law(h, p, ri, rj, overlap, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n,
+                       dt, young, nu, alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting):
+    """One contact: update its history row ``h[p]`` and return the force and moment on j.
 
     Inputs: radii, overlap (> 0), unit normal (i to j), tangential relative velocity of j with
-    respect to i at the contact, relative angular velocity w_j - w_i, the spin (w_i + w_j).n and
-    the time step. Returns (fx, fy, fz, mx, my, mz, fn): force on j (the opposite acts on i), the
-    rolling + twisting moment on j (the opposite acts on i) and the normal force magnitude.
+    respect to i at the contact, relative angular velocity w_j - w_i, the spin (w_i + w_j).n,
+    the time step and the material scalars. Returns (fx, fy, fz, mx, my, mz, kn): the force on j
+    (the opposite acts on i), the rolling + twisting moment on j (the opposite acts on i) and the
+    normal stiffness.
     """
-    kn = 2.0 * mat[M_YOUNG] * ri * rj / (ri + rj)
-    ks = mat[M_NU] * kn
+    kn = 2.0 * young * ri * rj / (ri + rj)
+    ks = nu * kn
     fn = kn * overlap
     # rotate the stored vectors with the normal: axis o x n, and the twist about the normal
-    o0, o1, o2 = h[H_N], h[H_N + 1], h[H_N + 2]
+    o0, o1, o2 = h[p, H_N], h[p, H_N + 1], h[p, H_N + 2]
     ax0 = o1 * n2 - o2 * n1
     ax1 = o2 * n0 - o0 * n2
     ax2 = o0 * n1 - o1 * n0
     half_spin = 0.5 * dt * wsum_n
     tw0, tw1, tw2 = half_spin * n0, half_spin * n1, half_spin * n2
-    _rotate(h, H_FS, ax0, ax1, ax2, tw0, tw1, tw2)
-    h[H_N], h[H_N + 1], h[H_N + 2] = n0, n1, n2
+    _rotate(h, p, H_FS, ax0, ax1, ax2, tw0, tw1, tw2)
+    h[p, H_N], h[p, H_N + 1], h[p, H_N + 2] = n0, n1, n2
 
     # shear: keep the rotated force in the tangent plane, add the increment, cap by Coulomb
-    f0, f1, f2 = h[H_FS], h[H_FS + 1], h[H_FS + 2]
+    f0, f1, f2 = h[p, H_FS], h[p, H_FS + 1], h[p, H_FS + 2]
     fdn = f0 * n0 + f1 * n1 + f2 * n2
     f0 = f0 - fdn * n0 - ks * vt0 * dt
     f1 = f1 - fdn * n1 - ks * vt1 * dt
     f2 = f2 - fdn * n2 - ks * vt2 * dt
     fs2 = f0 * f0 + f1 * f1 + f2 * f2
-    fmax = mat[M_TAN_PHI] * fn
+    fmax = tan_phi * fn
     if fs2 > fmax * fmax:
         scale = fmax / math.sqrt(fs2)
         f0 *= scale
         f1 *= scale
         f2 *= scale
-    h[H_FS], h[H_FS + 1], h[H_FS + 2] = f0, f1, f2
+    h[p, H_FS], h[p, H_FS + 1], h[p, H_FS + 2] = f0, f1, f2
 
     m0 = 0.0
     m1 = 0.0
     m2 = 0.0
     rmin = min(ri, rj)
     wn = wr0 * n0 + wr1 * n1 + wr2 * n2
-    if mat[M_ROLLING] != 0.0:
-        kr = mat[M_ALPHA_R] * ks * ri * rj
-        _rotate(h, H_MR, ax0, ax1, ax2, tw0, tw1, tw2)
-        r0, r1, r2 = h[H_MR], h[H_MR + 1], h[H_MR + 2]
+    if rolling:
+        kr = alpha_r * ks * ri * rj
+        _rotate(h, p, H_MR, ax0, ax1, ax2, tw0, tw1, tw2)
+        r0, r1, r2 = h[p, H_MR], h[p, H_MR + 1], h[p, H_MR + 2]
         rdn = r0 * n0 + r1 * n1 + r2 * n2
         r0 = r0 - rdn * n0 - kr * (wr0 - wn * n0) * dt
         r1 = r1 - rdn * n1 - kr * (wr1 - wn * n1) * dt
         r2 = r2 - rdn * n2 - kr * (wr2 - wn * n2) * dt
-        mmax = mat[M_ETA_R] * rmin * fn
+        mmax = eta_r * rmin * fn
         mr2 = r0 * r0 + r1 * r1 + r2 * r2
-        if mat[M_ETA_R] >= 0.0 and mr2 > mmax * mmax:
+        if eta_r >= 0.0 and mr2 > mmax * mmax:
             scale = mmax / math.sqrt(mr2)
             r0 *= scale
             r1 *= scale
             r2 *= scale
-        h[H_MR], h[H_MR + 1], h[H_MR + 2] = r0, r1, r2
+        h[p, H_MR], h[p, H_MR + 1], h[p, H_MR + 2] = r0, r1, r2
         m0 += r0
         m1 += r1
         m2 += r2
-    if mat[M_TWISTING] != 0.0:
-        ktw = mat[M_ALPHA_TW] * ks * ri * rj
-        mt = h[H_MT] - ktw * wn * dt
-        if mat[M_ETA_TW] >= 0.0:
-            tmax = mat[M_ETA_TW] * rmin * fn
+    if twisting:
+        ktw = alpha_tw * ks * ri * rj
+        mt = h[p, H_MT] - ktw * wn * dt
+        if eta_tw >= 0.0:
+            tmax = eta_tw * rmin * fn
             if mt > tmax:
                 mt = tmax
             elif mt < -tmax:
                 mt = -tmax
-        h[H_MT] = mt
+        h[p, H_MT] = mt
         m0 += mt * n0
         m1 += mt * n1
         m2 += mt * n2
-    return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, m0, m1, m2, fn
+    return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, m0, m1, m2, kn
 
 
 @jit
@@ -153,26 +155,40 @@ def contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force
         for k in range(3):
             force[i, k] = 0.0
             torque[i, k] = 0.0
-    for k in range(sums.shape[0]):
-        sums[k] = 0.0
+    young, nu = mat[M_YOUNG], mat[M_NU]
+    alpha_r, alpha_tw = mat[M_ALPHA_R], mat[M_ALPHA_TW]
+    tan_phi, eta_r, eta_tw = mat[M_TAN_PHI], mat[M_ETA_R], mat[M_ETA_TW]
+    rolling = mat[M_ROLLING] != 0.0
+    twisting = mat[M_TWISTING] != 0.0
+    h00, h01, h02 = H[0, 0], H[0, 1], H[0, 2]
+    h10, h11, h12 = H[1, 0], H[1, 1], H[1, 2]
+    h20, h21, h22 = H[2, 0], H[2, 1], H[2, 2]
+    l00, l01, l02 = L[0, 0], L[0, 1], L[0, 2]
+    l10, l11, l12 = L[1, 0], L[1, 1], L[1, 2]
+    l20, l21, l22 = L[2, 0], L[2, 1], L[2, 2]
+    # local accumulators (not the output array) so they stay in registers
+    s_xx = s_xy = s_xz = s_yx = s_yy = s_yz = s_zx = s_zy = s_zz = 0.0
+    k_x = k_y = k_z = 0.0
+    contacts = 0.0
+    fsum = 0.0
+    nh = hist.shape[1]
     for p in range(npairs):
         i = pi[p]
         j = pj[p]
         a0 = s[j, 0] + shift[p, 0] - s[i, 0]
         a1 = s[j, 1] + shift[p, 1] - s[i, 1]
         a2 = s[j, 2] + shift[p, 2] - s[i, 2]
-        d0 = H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2
-        d1 = H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2
-        d2 = H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2
+        d0 = h00 * a0 + h01 * a1 + h02 * a2
+        d1 = h10 * a0 + h11 * a1 + h12 * a2
+        d2 = h20 * a0 + h21 * a1 + h22 * a2
         dist2 = d0 * d0 + d1 * d1 + d2 * d2
         ri = r[i]
         rj = r[j]
         rsum = ri + rj
-        h = hist[p]
         if dist2 >= rsum * rsum:
-            if h[H_N] != 0.0 or h[H_N + 1] != 0.0 or h[H_N + 2] != 0.0:
-                for c in range(h.shape[0]):
-                    h[c] = 0.0
+            if hist[p, H_N] != 0.0 or hist[p, H_N + 1] != 0.0 or hist[p, H_N + 2] != 0.0:
+                for c in range(nh):
+                    hist[p, c] = 0.0
             continue
         dist = math.sqrt(dist2)
         inv = 1.0 / dist
@@ -186,15 +202,16 @@ def contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force
         c0 = -(rj * wj0 + ri * wi0)
         c1 = -(rj * wj1 + ri * wi1)
         c2 = -(rj * wj2 + ri * wi2)
-        v0 = u[j, 0] - u[i, 0] + L[0, 0] * d0 + L[0, 1] * d1 + L[0, 2] * d2 + (c1 * n2 - c2 * n1)
-        v1 = u[j, 1] - u[i, 1] + L[1, 0] * d0 + L[1, 1] * d1 + L[1, 2] * d2 + (c2 * n0 - c0 * n2)
-        v2 = u[j, 2] - u[i, 2] + L[2, 0] * d0 + L[2, 1] * d1 + L[2, 2] * d2 + (c0 * n1 - c1 * n0)
+        v0 = u[j, 0] - u[i, 0] + l00 * d0 + l01 * d1 + l02 * d2 + (c1 * n2 - c2 * n1)
+        v1 = u[j, 1] - u[i, 1] + l10 * d0 + l11 * d1 + l12 * d2 + (c2 * n0 - c0 * n2)
+        v2 = u[j, 2] - u[i, 2] + l20 * d0 + l21 * d1 + l22 * d2 + (c0 * n1 - c1 * n0)
         vn = v0 * n0 + v1 * n1 + v2 * n2
         wsum_n = (wi0 + wj0) * n0 + (wi1 + wj1) * n1 + (wi2 + wj2) * n2
-        fx, fy, fz, mx, my, mz, fn = linear_rolling_law(
-            h, ri, rj, overlap, n0, n1, n2,
+        fx, fy, fz, mx, my, mz, kn = linear_rolling_law(
+            hist, p, ri, rj, overlap, n0, n1, n2,
             v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
-            wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt, mat,
+            wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
+            young, nu, alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting,
         )
         # torques of the force about each centre: lever arms to the middle of the overlap
         li = ri - 0.5 * overlap
@@ -214,21 +231,28 @@ def contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force
         torque[j, 0] += -lj * tx + mx
         torque[j, 1] += -lj * ty + my
         torque[j, 2] += -lj * tz + mz
-        sums[0] += fx * d0
-        sums[1] += fx * d1
-        sums[2] += fx * d2
-        sums[3] += fy * d0
-        sums[4] += fy * d1
-        sums[5] += fy * d2
-        sums[6] += fz * d0
-        sums[7] += fz * d1
-        sums[8] += fz * d2
-        kn = 2.0 * mat[M_YOUNG] * ri * rj / rsum
-        sums[9] += kn * d0 * d0 * n0 * n0
-        sums[10] += kn * d1 * d1 * n1 * n1
-        sums[11] += kn * d2 * d2 * n2 * n2
-        sums[12] += 1.0
-        sums[13] += math.sqrt(fx * fx + fy * fy + fz * fz)
+        s_xx += fx * d0
+        s_xy += fx * d1
+        s_xz += fx * d2
+        s_yx += fy * d0
+        s_yy += fy * d1
+        s_yz += fy * d2
+        s_zx += fz * d0
+        s_zy += fz * d1
+        s_zz += fz * d2
+        k_x += kn * d0 * d0 * n0 * n0
+        k_y += kn * d1 * d1 * n1 * n1
+        k_z += kn * d2 * d2 * n2 * n2
+        contacts += 1.0
+        fsum += math.sqrt(fx * fx + fy * fy + fz * fz)
+    sums[0], sums[1], sums[2] = s_xx, s_xy, s_xz
+    sums[3], sums[4], sums[5] = s_yx, s_yy, s_yz
+    sums[6], sums[7], sums[8] = s_zx, s_zy, s_zz
+    sums[9], sums[10], sums[11] = k_x, k_y, k_z
+    sums[12] = contacts
+    sums[13] = fsum
+    for k in range(14, sums.shape[0]):
+        sums[k] = 0.0
 
 
 @jit

@@ -16,14 +16,10 @@ from ._jit import jit
 
 @jit(inline="always")
 def _damped(f, v, inv_m, dt, damping):
-    if damping == 0.0:
-        return f
+    # branch-free sign: the signs of the particles' forces are as good as random
     x = f * (v + 0.5 * dt * f * inv_m)
-    if x > 0.0:
-        return f * (1.0 - damping)
-    if x < 0.0:
-        return f * (1.0 + damping)
-    return f
+    sign = (1.0 if x > 0.0 else 0.0) - (1.0 if x < 0.0 else 0.0)
+    return f * (1.0 - damping * sign)
 
 
 @jit

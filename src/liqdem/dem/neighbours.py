@@ -323,3 +323,18 @@ def random_gas(r: np.ndarray, H: np.ndarray, rng: np.random.Generator, max_tries
             return s
         s[bad] = rng.random((bad.size, 3))
     raise ValueError("could not place the particles without overlap: the cell is too dense")
+
+
+def morton_order(s: np.ndarray, bits: int = 10) -> np.ndarray:
+    """Permutation that orders reduced positions along a Z-order (Morton) curve.
+
+    Particles close in space then sit close in memory, so the contact loop's accesses to the
+    particles' arrays stay in cache. The affine motion of the cell keeps the order useful as the
+    specimen is compressed.
+    """
+    g = np.clip((np.mod(s, 1.0) * (1 << bits)).astype(np.int64), 0, (1 << bits) - 1)
+    code = np.zeros(s.shape[0], dtype=np.int64)
+    for b in range(bits):
+        for k in range(3):
+            code |= ((g[:, k] >> b) & 1) << (3 * b + k)
+    return np.argsort(code, kind="stable")

@@ -20,7 +20,7 @@ import numpy as np
 from ..config import Config, ConfigError
 from ..dem import System, material_vector, stress_control
 from ..dem.engine import C_MAXRATE
-from ..dem.neighbours import random_gas
+from ..dem.neighbours import morton_order, random_gas
 from ..psd import Grading, ottawa_f65, read_grading, specimen_statistics
 
 Progress = Callable[[str, dict], None]
@@ -120,6 +120,8 @@ def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
         )
     H = np.eye(3) * side
     s = random_gas(radii, H, rng)
+    order = morton_order(s)  # spatial order in memory, kept by the affine compression
+    s, radii, diameters = s[order], radii[order], diameters[order]
     system = build_system(cfg, radii, H, s, friction_deg=sc.compaction_friction_deg)
     d50 = specimen_statistics(diameters)["D50_mm"] * 1e-3
     p0 = sc.pressure_kPa * 1e3

@@ -1,0 +1,258 @@
+"""Periodic cell: contacts across faces, sheared cells, the cell-list search and the Verlet skin."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import R, brute_set, mat_vector, pair_set
+
+from liqdem.dem import System, strain_control
+from liqdem.dem.neighbours import PairList, random_gas
+
+SIDE = 10 * R
+KN = 1e5  # E R for equal spheres (conftest)
+
+
+def two(H, si, sj, mat=None):
+    mat = mat_vector() if mat is None else mat
+    return System([R, R], H, np.array([si, sj], dtype=float), mat, 1e12, damping=0.0, dt=1e-3)
+
+
+# --- contacts across the faces of a cube -------------------------------------------------
+
+
+FACES = [(k, sign) for k in range(3) for sign in (-1, 1)]
+
+
+FACE_IDS = [f"{'xyz'[k]}{'-+'[(s + 1) // 2]}" for k, s in FACES]
+
+
+@pytest.mark.parametrize("axis,sign", FACES, ids=FACE_IDS)
+def test_contact_across_each_face(axis, sign):
+    # branch 0.19 SIDE = 1.9 R along +-axis: overlap 0.1 R = 1e-4 m, Fn = kn 1e-4 = 10 N
+    e = np.eye(3)[axis]
+    si = np.full(3, 0.5)
+    si[axis] = 0.99 if sign > 0 else 0.01
+    sj = np.mod(si + sign * 0.19 * e, 1.0)
+    across = two(np.eye(3) * SIDE, si, sj)
+    inside = two(np.eye(3) * SIDE, np.full(3, 0.5), np.full(3, 0.5) + sign * 0.19 * e)
+
+    p = across.pairs
+    assert p.count == 1
+    assert tuple(p.shift[0]) == tuple(int(v) for v in sign * e)  # the image across the face
+    fn = KN * 1e-4
+    stress = np.zeros((3, 3))
+    stress[axis, axis] = fn * 1.9 * R / SIDE**3  # = 19000 Pa
+    for sysm in (across, inside):
+        m = sysm.measure()
+        assert m["contacts"] == 1
+        np.testing.assert_allclose(sysm.force[1], sign * fn * e, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(sysm.force[0], -sign * fn * e, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(m["stress"], stress, rtol=1e-9, atol=1e-6)
+
+
+def test_contact_across_a_corner():
+    # the image across three faces at once: shift (1, 1, 1)
+    si = np.array([0.95, 0.95, 0.95])
+    step = 0.19 / math.sqrt(3.0)
+    sj = np.mod(si + step, 1.0)
+    sysm = two(np.eye(3) * SIDE, si, sj)
+    assert [tuple(sysm.pairs.shift[k]) for k in range(sysm.pairs.count)] == [(1, 1, 1)]
+    m = sysm.measure()
+    n = np.ones(3) / math.sqrt(3.0)
+    np.testing.assert_allclose(sysm.force[1], 10.0 * n, rtol=1e-9)
+    np.testing.assert_allclose(m["stress"], 10.0 * 1.9 * R * np.outer(n, n) / SIDE**3, rtol=1e-9,
+                               atol=1e-6)
+
+
+# --- sheared cells -----------------------------------------------------------------------
+
+
+def test_contact_in_a_sheared_cell_straight_across():
+    # H = SIDE [[1, 1, 0], [0, 1, 0], [0, 0, 1]]; sphere 1 placed 1.9 R straight below sphere 0
+    # (-y): reduced step (0.19, -0.19, 0), which leaves the cell through x and y -> shift (1, -1, 0)
+    H = SIDE * np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    si = np.array([0.9, 0.02, 0.5])
+    sj = np.array([0.09, 0.83, 0.5])
+    sysm = two(H, si, sj)
+    assert [tuple(sysm.pairs.shift[k]) for k in range(sysm.pairs.count)] == [(1, -1, 0)]
+    m = sysm.measure()
+    assert m["contacts"] == 1
+    np.testing.assert_allclose(sysm.force[1], [0.0, -10.0, 0.0], rtol=1e-9, atol=1e-8)
+    expected = np.zeros((3, 3))
+    expected[1, 1] = 10.0 * 1.9 * R / SIDE**3  # det H = SIDE^3
+    np.testing.assert_allclose(m["stress"], expected, rtol=1e-9, atol=1e-6)
+
+
+def test_contact_in_a_sheared_cell_oblique_branch():
+    # H = SIDE [[1, 0.5, 0], [0, 1, 0], [0, 0, 1]]; reduced step (0, -0.17, 0) across the y face
+    # gives d = SIDE (-0.085, -0.17, 0) = R (-0.85, -1.7, 0), |d| = R sqrt(3.6125) = 1.90066 R
+    H = SIDE * np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    sysm = two(H, [0.5, 0.02, 0.5], [0.5, 0.85, 0.5])
+    assert [tuple(sysm.pairs.shift[k]) for k in range(sysm.pairs.count)] == [(0, -1, 0)]
+    m = sysm.measure()
+    d = R * np.array([-0.85, -1.7, 0.0])
+    dist = R * math.sqrt(3.6125)
+    fn = KN * (2 * R - dist)  # 9.93 N
+    n = d / dist
+    np.testing.assert_allclose(sysm.force[1], fn * n, rtol=1e-9, atol=1e-9)
+    expected = fn * np.outer(n, d) / SIDE**3
+    np.testing.assert_allclose(m["stress"], expected, rtol=1e-9, atol=1e-6)
+    assert expected[0, 1] > 0  # a genuine off-diagonal term
+
+
+# --- neighbour search against brute force --------------------------------------------------
+
+
+def _packing(rng, n, H, rmin=0.7, rmax=1.3):
+    r = rng.uniform(rmin, rmax, n) * R
+    s = rng.random((n, 3))
+    return s, r
+
+
+SKIN = 0.3 * R
+CELLS = {
+    # cutoff = 2 r_max + skin = 2.9 R; bins per axis = int(width / cutoff)
+    "cube": (200, np.eye(3) * 12.8 * R),  # 4 x 4 x 4 bins
+    "compressed_z": (200, np.diag([25.0, 25.0, 3.2]) * R),  # one bin along z
+    "sheared": (200, 13.0 * R * np.array([[1.0, 0.6, 0.2], [0.0, 1.0, -0.4], [0.1, 0.0, 1.0]])),
+    "strong_shear": (150, 14.0 * R * np.array([[1.0, 1.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])),
+    "two_bins_z": (200, np.diag([17.0, 17.0, 6.0]) * R),  # two bins along z
+    "two_bins_all": (25, np.eye(3) * 6.0 * R),
+    "three_bins": (40, np.eye(3) * 9.0 * R),
+}
+
+
+@pytest.mark.parametrize("name", list(CELLS))
+def test_build_pairs_matches_brute_force(name):
+    n, H = CELLS[name]
+    rng = np.random.default_rng(list(CELLS).index(name))
+    for _ in range(3):
+        s, r = _packing(rng, n, H)
+        pl = PairList(n)
+        pl.rebuild(s, r, H, SKIN)
+        got = pair_set(pl.pi, pl.pj, pl.shift, pl.count)
+        assert len(got) == pl.count  # no duplicates
+        want = brute_set(s, r, H, SKIN)
+        assert len(want) > 0
+        assert got == want, f"missing {sorted(want - got)[:5]}, extra {sorted(got - want)[:5]}"
+        # each particle's block is sorted by (j, shift) and starts where start[] says
+        for i in range(n):
+            rows = range(pl.start[i], pl.start[i + 1])
+            block = [(int(pl.pj[k]), *map(int, pl.shift[k])) for k in rows]
+            assert block == sorted(block)
+            assert all(int(pl.pi[k]) == i for k in rows)
+
+
+def test_bin_layout_of_the_cases():
+    """The cases above do exercise one, two and three bins along an axis."""
+    from liqdem.dem.cell import perpendicular_widths
+    from liqdem.dem.neighbours import _bin_counts
+
+    cutoff = 2 * 1.3 * R + SKIN
+    got = {name: tuple(_bin_counts(perpendicular_widths(H), cutoff, n))
+           for name, (n, H) in CELLS.items()}
+    assert got["compressed_z"][2] == 1
+    assert got["two_bins_z"][2] == 2
+    assert got["two_bins_all"] == (2, 2, 2)
+    assert got["three_bins"] == (3, 3, 3)
+
+
+def test_brute_force_oracle_on_a_hand_case():
+    # three spheres of R in a cube of 10 R: 0-1 touch through the x face, 1-2 inside, 0-2 far
+    H = np.eye(3) * SIDE
+    s = np.array([[0.02, 0.5, 0.5], [0.84, 0.5, 0.5], [0.84, 0.71, 0.5]])
+    r = np.full(3, R)
+    assert brute_set(s, r, H, 0.0) == {(0, 1, -1, 0, 0)}  # 0-1 at 1.8 R; 1-2 at 2.1 R
+    assert brute_set(s, r, H, 0.5 * R) == {(0, 1, -1, 0, 0), (1, 2, 0, 0, 0)}
+
+
+def test_rebuild_with_a_small_capacity_grows():
+    n, H = CELLS["cube"]
+    rng = np.random.default_rng(7)
+    s, r = _packing(rng, n, H)
+    pl = PairList(n, capacity=8)
+    pl.rebuild(s, r, H, SKIN)
+    assert pl.capacity >= pl.count > 8
+    assert pair_set(pl.pi, pl.pj, pl.shift, pl.count) == brute_set(s, r, H, SKIN)
+
+
+def test_rebuild_wraps_positions_and_keeps_history():
+    # sphere 1 leaves the cell through its +x face; its pair with 0 keeps its history
+    H = np.eye(3) * SIDE
+    s = np.array([[0.85, 0.5, 0.5], [0.999, 0.5, 0.5], [0.3, 0.3, 0.3]])
+    r = np.full(3, R)
+    pl = PairList(3)
+    pl.rebuild(s, r, H, SKIN)
+    assert pair_set(pl.pi, pl.pj, pl.shift, pl.count) == {(0, 1, 0, 0, 0)}
+    pl.hist[0, :] = np.arange(1.0, 11.0)
+    s[1, 0] = 1.002
+    s[2] += [2.0, -1.0, 3.0]  # far outside, no pairs
+    pl.rebuild(s, r, H, SKIN)
+    assert np.all((s >= 0.0) & (s < 1.0))
+    np.testing.assert_allclose(s[1], [0.002, 0.5, 0.5], atol=1e-12)
+    np.testing.assert_allclose(s[2], [0.3, 0.3, 0.3], atol=1e-12)
+    assert pair_set(pl.pi, pl.pj, pl.shift, pl.count) == {(0, 1, 1, 0, 0)}
+    np.testing.assert_array_equal(pl.hist[0], np.arange(1.0, 11.0))
+
+
+@pytest.mark.parametrize("below", [1e-12, 1e-17])
+def test_rebuild_keeps_history_of_a_particle_just_below_a_face(below):
+    # sphere 0 drifts from s_x = 0 to s_x = -below, i.e. out through its -x face. For
+    # below = 1e-17, s - floor(s) = 1 - 1e-17 rounds to 1.0, which wrap_positions maps to 0.0:
+    # the position is still right, but the pair's image shift must then not be changed either.
+    H = np.eye(3) * SIDE
+    s = np.array([[0.0, 0.5, 0.5], [0.19, 0.5, 0.5]])
+    r = np.full(2, R)
+    pl = PairList(2)
+    pl.rebuild(s, r, H, SKIN)
+    pl.hist[0, :] = np.arange(1.0, 11.0)
+    s[0, 0] = -below
+    pl.rebuild(s, r, H, SKIN)
+    assert np.all((s >= 0.0) & (s < 1.0))
+    listed = pair_set(pl.pi, pl.pj, pl.shift, pl.count)
+    assert listed == brute_set(s, r, H, SKIN) and len(listed) == 1
+    # the branch vector is still 0.19 SIDE along +x, and the contact kept its history
+    k = 0
+    d = H @ (s[1] + pl.shift[k] - s[0])
+    np.testing.assert_allclose(d, [0.19 * SIDE, 0.0, 0.0], atol=1e-15)
+    np.testing.assert_array_equal(pl.hist[k], np.arange(1.0, 11.0))
+
+
+def test_cell_too_small_is_refused():
+    # 2 r_max + skin = 2.3 R: the cell is wide enough along x and y, not along z
+    H = np.diag([2.5, 2.5, 2.0]) * R
+    with pytest.raises(ValueError, match="narrower"):
+        PairList(2).rebuild(np.array([[0.1, 0.1, 0.1], [0.6, 0.6, 0.6]]), np.full(2, R), H, SKIN)
+
+
+# --- the Verlet criterion under compression ------------------------------------------------
+
+
+def test_verlet_list_holds_every_contact_during_compression():
+    rng = np.random.default_rng(11)
+    n = 100
+    r = rng.uniform(0.8, 1.2, n) * R
+    solid = float(np.sum(4.0 / 3.0 * np.pi * r**3))
+    side = (solid / 0.25) ** (1.0 / 3.0)
+    H = np.eye(3) * side
+    s = random_gas(r, H, rng)
+    sysm = System(r, H, s, mat_vector(nu=0.3, eta_r=0.1), 1e12, damping=0.2)
+    # 4e-4 strain per step on x and y, 3e-4 on z, 600 steps: solid fraction 0.25 -> 0.46
+    ctrl = strain_control(rate=(4e-4 / sysm.dt, 4e-4 / sysm.dt, 3e-4 / sysm.dt))
+    builds0 = sysm.pairs.builds
+    checked_contacts = 0
+    for step in range(600):
+        sysm.run(1, ctrl)
+        p = sysm.pairs
+        touching = brute_set(sysm.s, sysm.r, sysm.H, 0.0)
+        listed = pair_set(p.pi, p.pj, p.shift, p.count)
+        missing = touching - listed
+        assert not missing, f"step {step + 1}: touching pairs not listed: {sorted(missing)[:5]}"
+        checked_contacts += len(touching)
+    assert sysm.H[0, 0] == pytest.approx(side * math.exp(-0.24), rel=1e-9)
+    assert sysm.pairs.builds - builds0 >= 5  # the list was rebuilt along the way
+    assert len(touching) > n  # the packing ends up dense: Z > 2
+    assert checked_contacts > 10_000
