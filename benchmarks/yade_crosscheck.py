@@ -204,13 +204,17 @@ def print_state(liq: dict, yade: dict) -> None:
         print(f"  {label:<38}{liq[key]:>10.5g}  {yade[key]:>10.5g}")
 
 
-def first_cycle_table(liq: pd.DataFrame, yad: pd.DataFrame, period: float,
+def first_cycle_table(liq: pd.DataFrame, yad: pd.DataFrame, period: float, liq0: dict,
                       points: int = 20) -> pd.DataFrame:
     """q of both codes interpolated at ``points`` + 1 instants of the first cycle.
 
-    Both tables count time from the start of the test.
+    Both tables count time from the start of the test; liqdem's first recorded state may come a
+    few steps after it (it samples on its global step counter), so its initial state is put first.
     """
     t = np.linspace(0.0, period, points + 1)
+    start = pd.DataFrame({"t_s": [0.0], "eps_zz_pct": [0.0], "q_kPa": [liq0["q_kPa"]],
+                          "p_kPa": [liq0["p_kPa"]]})
+    liq = pd.concat([start, liq[liq["t_s"] > 0]], ignore_index=True)
     tl = liq["t_s"].to_numpy()
     return pd.DataFrame({
         "t_over_T": t / period,
@@ -262,7 +266,7 @@ def do_cyclic(args, specimen, cfg, system, liq0, export, out):
 
     print_state(liq0, ys["before_test"])
     period = 1.0 / cfg.cyclic.frequency_Hz
-    first = first_cycle_table(liq_ts, y_ts, period)
+    first = first_cycle_table(liq_ts, y_ts, period, liq0)
     first.to_csv(out / "first_cycle.csv", index=False)
     print_table(first[["t_over_T", "eps_zz_pct_liqdem", "q_kPa_liqdem", "q_kPa_yade",
                        "p_kPa_liqdem", "p_kPa_yade"]],

@@ -236,14 +236,17 @@ def settle(mode, params, chunk=500):
         SETTLE_DONE = False
         p0 = params["p0_Pa"]
         rate = params["settle_max_strain_rate"]
+        # globUpdate=1: with the default 5 the controller extrapolates the stress between
+        # updates with a per-contact stiffness (not the packing's), which drives this specimen
+        # away from the goal instead of towards it
         ctrl = PeriTriaxController(goal=Vector3(-p0, -p0, -p0), stressMask=7, dynCell=False,
                                    maxStrainRate=Vector3(rate, rate, rate), maxUnbalanced=tol,
-                                   relStressTol=params["stress_tolerance"],
+                                   relStressTol=params["stress_tolerance"], globUpdate=1,
                                    doneHook="_settle_done()", label="settle_servo")
         insert_before_newton(ctrl)
         while steps < cap and not SETTLE_DONE:
-            O.run(chunk, True)
-            steps += chunk
+            O.run(100, True)
+            steps += 100
         remove_engine(ctrl)
         O.cell.velGrad = Matrix3.Zero
         O.run(1, True)  # apply the zero gradient (deferred to Newton) and refresh the forces

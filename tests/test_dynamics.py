@@ -193,9 +193,12 @@ def test_cundall_damping_in_leapfrog():
     inv_I = np.array([1.0])
     Hinv = np.eye(3) * 0.5
     dt, lam = 0.1, 0.2
-    leapfrog(s, u, w, force, torque, inv_m, inv_I, Hinv, dt, lam)
+    H = np.eye(3) * 2.0
+    disp2 = leapfrog(s, u, w, force, torque, inv_m, inv_I, Hinv, H, dt, lam, np.zeros((1, 3)))
     np.testing.assert_allclose(u, [[0.1 * 0.8, 1.0 + 0.1 * 0.8, -1.0 + 0.1 * 1.2]], rtol=1e-14)
     np.testing.assert_allclose(s, 0.5 * 0.1 * u, rtol=1e-14)
+    # the displacement since the reference, measured with the new cell H: |H s|^2
+    assert disp2 == pytest.approx(np.sum((2.0 * s) ** 2), rel=1e-14)
 
 
 def test_default_time_step_is_pwave_fraction():

@@ -122,3 +122,20 @@ def test_lattice_under_affine_compression():
     assert m["stress"][2, 2] == pytest.approx(expected, rel=1e-6)
     assert abs(m["stress"][0, 0]) < 1e-9 * expected
     np.testing.assert_allclose(sysm.u, 0.0, atol=1e-15)  # the lattice follows the cell
+
+
+def test_stress_servo_finds_the_lattice_spacing():
+    # servo the touching lattice to p = 100 kPa: E x / (2 (1 - x)^2) = p, i.e.
+    # c x^2 - (1 + 2c) x + c = 0 with c = 2 p / E = 2e-3  ->  x = 1.99203e-3
+    from liqdem.dem import stress_control
+
+    p = 1e5
+    c = 2 * p / E
+    x = ((1 + 2 * c) - math.sqrt((1 + 2 * c) ** 2 - 4 * c * c)) / (2 * c)
+    assert x == pytest.approx(1.99203e-3, rel=1e-5)
+    sysm = lattice(np.eye(3) * 4 * R)
+    sysm.run(400, stress_control(p, max_rate=1.0, gain=0.3))
+    m = sysm.measure()
+    np.testing.assert_allclose(np.diag(m["stress"]), p, rtol=1e-6)
+    np.testing.assert_allclose(np.diag(sysm.H), 4 * R * (1 - x), rtol=1e-9)
+    assert m["contacts"] == 24

@@ -14,7 +14,7 @@ import pytest
 
 from liqdem import api
 from liqdem.config import load
-from liqdem.protocols.triaxial import CyclicTest, MonotonicTest, liquefaction_cycle
+from liqdem.protocols.triaxial import CyclicTest, liquefaction_cycle
 
 FAST = 0.083  # Hz: ten times the paper's rate, still quasi-static (inertial number < 1e-3)
 

@@ -26,9 +26,9 @@ def particles_table(system, diameters_mm=None) -> pd.DataFrame:
 
 def sample(cfg: Config, out: str | Path, force: bool = False, progress=None) -> RunDir:
     """Prepare a specimen (``liqdem sample``) into the run directory ``out``."""
-    from .protocols.prepare import PreparationError, grading_from_config, prepare
+    from .protocols.prepare import PreparationError, draw_specimen, prepare
 
-    grading_from_config(cfg.sample.grading)  # bad grading: fail before anything is written
+    draw_specimen(cfg)  # a bad grading or a too small gas cell: fail before anything is written
     run = RunDir.create(out, "sample", cfg, force=force)
     try:
         spec = prepare(cfg, progress)
@@ -88,7 +88,7 @@ def load_specimen(path: str | Path, cfg: Config | None = None):
     a test may use another friction than the preparation, as in the paper.
     """
     from .config import ConfigError
-    from .protocols.prepare import build_material
+    from .protocols.prepare import build_material, configure_threads
     from .store import load_state
 
     run = RunDir(path)
@@ -102,6 +102,8 @@ def load_specimen(path: str | Path, cfg: Config | None = None):
     if cfg is not None:
         system.mat[:] = build_material(cfg)
         system.damping = cfg.material.damping
+        system.parallel = cfg.numerics.parallel
+        configure_threads(cfg)
     return system, spec_cfg
 
 
@@ -209,7 +211,9 @@ def _run_cyclic(run: RunDir, test, cfg: Config, q_ref, progress) -> RunDir:
     wall_before = run.read().get("wall_s_before", 0.0)
     try:
         while not test.finished:
-            def tick(frac, n=len(test.cycles) + 1):
+            n_next = len(test.cycles) + 1
+
+            def tick(frac, n=n_next):
                 if progress:
                     elapsed = time.perf_counter() - t_wall
                     rate = (test.system.steps - steps0) / max(elapsed, 1e-9)

@@ -71,12 +71,19 @@ class Numerics:
     dt_safety: float = _f(0.5, "time step as a fraction of the p-wave step min R / sqrt(E/rho)", 0, 1, True)
     skin: float = _f(0.3, "Verlet skin as a fraction of the mean radius", 0, None, True)
     unbalanced_tolerance: float = _f(0.005, "equilibrium: unbalanced-force ratio below this", 0, None, True)
-    stress_tolerance: float = _f(0.005, "equilibrium: each normal stress within this fraction of its target", 0, None, True)
+    stress_tolerance: float = _f(0.005, "equilibrium: each normal stress within this fraction of its target",
+                                 0, None, True)
     servo_gain: float = _f(0.1, "stress servo: fraction of the stress error corrected per step", 0, 1, True)
     compression_inertial_number: float = _f(0.01, "largest inertial number while compressing", 0, None, True)
     gas_strain_per_step: float = _f(1e-4, "largest strain per step while the particles do not touch", 0, 0.01, True)
     quasi_static_inertial_number: float = _f(1e-3, "warn when a test's inertial number exceeds this", 0, None, True)
-    max_stage_steps: int = _f(400_000, "give up a stage (compression, one friction step) after this many steps", 1000, None)
+    max_stage_steps: int = _f(400_000, "give up a stage (compression, one friction step) after this many steps",
+                              1000, None)
+    friction_stage_steps: int = _f(2000, "steps run after each friction reduction before equilibrium is checked",
+                                   0, None)
+    parallel: bool = _f(False, "threaded kernels: results independent of the thread count (not bitwise equal "
+                               "to the serial kernels, which sum in another order)")
+    threads: int = _f(0, "threads of the parallel kernels; 0: all cores", 0, None)
 
 
 @dataclass
@@ -96,7 +103,8 @@ class Monotonic:
     """Monotonic triaxial compression (backbone curve)."""
 
     strain_pct: float = _f(1.0, "final axial strain", 0, 50, True)
-    rate_pct_s: float = _f(0.0052, "axial strain rate (default: the peak rate of a 0.1 % cycle at 0.0083 Hz)", 0, None, True)
+    rate_pct_s: float = _f(0.0052, "axial strain rate (default: the peak rate of a 0.1 % cycle at 0.0083 Hz)",
+                           0, None, True)
     drained: bool = _f(False, "lateral stresses held at the confining pressure instead of constant volume")
     samples: int = _f(2000, "recorded states over the test", 20, None)
 
@@ -142,7 +150,8 @@ def _check(section: str, f: dataclasses.Field, value: Any) -> Any:
             try:
                 value = float(value) if kind is float else int(value)
             except ValueError:
-                raise ConfigError(f"{name} = {value!r}: must be {'a number' if kind is float else 'an integer'}") from None
+                what = "a number" if kind is float else "an integer"
+                raise ConfigError(f"{name} = {value!r}: must be {what}") from None
         if kind is int and (not isinstance(value, int) and not (isinstance(value, float) and value.is_integer())):
             raise ConfigError(f"{name} = {value!r}: must be an integer")
         value = kind(value)
@@ -192,7 +201,8 @@ def from_dict(data: dict, sections: dict[str, type] | None = None) -> Config:
         fields = {f.name: f for f in dataclasses.fields(cls)}
         for key in given:
             if key not in fields:
-                raise ConfigError(f"unknown key {sname}.{key}{_suggest(key, fields)}")
+                raise ConfigError(f"unknown key {sname}.{key}{_suggest(key, fields)}; keys of "
+                                  f"[{sname}]: {', '.join(fields)}")
         values = {k: _check(sname, fields[k], v) for k, v in given.items()}
         built[sname] = cls(**values)
     return Config(**built)

@@ -10,8 +10,8 @@ from .engine import (
     System,
     inertial_number,
     pwave_time_step,
-    stress_control,
     strain_control,
+    stress_control,
     void_ratio,
 )
 

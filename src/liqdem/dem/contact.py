@@ -20,10 +20,11 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from ._jit import jit
-from .neighbours import H_FS, H_MR, H_MT, H_N
+from .neighbours import H_FS, H_MR, H_MT, H_N, PAIR_BLOCK
 
 # material parameter vector layout
 M_YOUNG, M_NU, M_ALPHA_R, M_ALPHA_TW, M_TAN_PHI, M_ETA_R, M_ETA_TW, M_ROLLING, M_TWISTING = range(9)
@@ -142,95 +143,115 @@ def linear_rolling_law(h, p, ri, rj, overlap, n0, n1, n2, vt0, vt1, vt2, wr0, wr
     return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, m0, m1, m2, kn
 
 
+@jit(inline="always")
+def _geometry_tuple(H, L):
+    return (H[0, 0], H[0, 1], H[0, 2], H[1, 0], H[1, 1], H[1, 2], H[2, 0], H[2, 1], H[2, 2],
+            L[0, 0], L[0, 1], L[0, 2], L[1, 0], L[1, 1], L[1, 2], L[2, 0], L[2, 1], L[2, 2])
+
+
+@jit(inline="always")
+def _law_tuple(mat):
+    return (mat[M_YOUNG], mat[M_NU], mat[M_ALPHA_R], mat[M_ALPHA_TW], mat[M_TAN_PHI],
+            mat[M_ETA_R], mat[M_ETA_TW], mat[M_ROLLING], mat[M_TWISTING])
+
+
+@jit(inline="always")
+def _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, dt):
+    """The interaction of pair ``p``: geometry from the cell ``g`` (H and L, row-major), the
+    relative motion, then the contact law. Returns (touching, force on j (3), torque on i (3),
+    torque on j (3), branch vector (3), normal (3), kn); a pair that is not touching loses its
+    history.
+    """
+    i = pi[p]
+    j = pj[p]
+    a0 = s[j, 0] + shift[p, 0] - s[i, 0]
+    a1 = s[j, 1] + shift[p, 1] - s[i, 1]
+    a2 = s[j, 2] + shift[p, 2] - s[i, 2]
+    d0 = g[0] * a0 + g[1] * a1 + g[2] * a2
+    d1 = g[3] * a0 + g[4] * a1 + g[5] * a2
+    d2 = g[6] * a0 + g[7] * a1 + g[8] * a2
+    dist2 = d0 * d0 + d1 * d1 + d2 * d2
+    ri = r[i]
+    rj = r[j]
+    rsum = ri + rj
+    if dist2 >= rsum * rsum:
+        if hist[p, H_N] != 0.0 or hist[p, H_N + 1] != 0.0 or hist[p, H_N + 2] != 0.0:
+            for c in range(hist.shape[1]):
+                hist[p, c] = 0.0
+        return (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                d0, d1, d2, 0.0, 0.0, 0.0, 0.0)
+    dist = math.sqrt(dist2)
+    inv = 1.0 / dist
+    n0 = d0 * inv
+    n1 = d1 * inv
+    n2 = d2 * inv
+    overlap = rsum - dist
+    # velocity of j relative to i at the contact: fluctuation + affine (L d) + spins
+    wi0, wi1, wi2 = w[i, 0], w[i, 1], w[i, 2]
+    wj0, wj1, wj2 = w[j, 0], w[j, 1], w[j, 2]
+    c0 = -(rj * wj0 + ri * wi0)
+    c1 = -(rj * wj1 + ri * wi1)
+    c2 = -(rj * wj2 + ri * wi2)
+    v0 = u[j, 0] - u[i, 0] + g[9] * d0 + g[10] * d1 + g[11] * d2 + (c1 * n2 - c2 * n1)
+    v1 = u[j, 1] - u[i, 1] + g[12] * d0 + g[13] * d1 + g[14] * d2 + (c2 * n0 - c0 * n2)
+    v2 = u[j, 2] - u[i, 2] + g[15] * d0 + g[16] * d1 + g[17] * d2 + (c0 * n1 - c1 * n0)
+    vn = v0 * n0 + v1 * n1 + v2 * n2
+    wsum_n = (wi0 + wj0) * n0 + (wi1 + wj1) * n1 + (wi2 + wj2) * n2
+    fx, fy, fz, mx, my, mz, kn = linear_rolling_law(
+        hist, p, ri, rj, overlap, n0, n1, n2,
+        v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
+        wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
+        law[0], law[1], law[2], law[3], law[4], law[5], law[6], law[7] != 0.0, law[8] != 0.0,
+    )
+    # torques of the force about each centre: lever arms to the middle of the overlap
+    li = ri - 0.5 * overlap
+    lj = rj - 0.5 * overlap
+    tx = n1 * fz - n2 * fy
+    ty = n2 * fx - n0 * fz
+    tz = n0 * fy - n1 * fx
+    return (True, fx, fy, fz, -li * tx - mx, -li * ty - my, -li * tz - mz,
+            -lj * tx + mx, -lj * ty + my, -lj * tz + mz, d0, d1, d2, n0, n1, n2, kn)
+
+
 @jit
 def contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force, torque, sums):
     """Forces and torques of every pair of the list; stress and servo stiffness sums.
 
     ``force`` and ``torque`` are overwritten. ``sums`` receives: [0:9] sum of F_j (x) d (row-major),
     [9:12] the affine axial stiffness sums kn |d|^2 n_k^4, [12] the number of contacts,
-    [13] the sum of contact force magnitudes. Pairs that are not touching lose their history.
+    [13] the sum of contact force magnitudes. Serial: each pair adds to both particles.
     """
     n = s.shape[0]
     for i in range(n):
         for k in range(3):
             force[i, k] = 0.0
             torque[i, k] = 0.0
-    young, nu = mat[M_YOUNG], mat[M_NU]
-    alpha_r, alpha_tw = mat[M_ALPHA_R], mat[M_ALPHA_TW]
-    tan_phi, eta_r, eta_tw = mat[M_TAN_PHI], mat[M_ETA_R], mat[M_ETA_TW]
-    rolling = mat[M_ROLLING] != 0.0
-    twisting = mat[M_TWISTING] != 0.0
-    h00, h01, h02 = H[0, 0], H[0, 1], H[0, 2]
-    h10, h11, h12 = H[1, 0], H[1, 1], H[1, 2]
-    h20, h21, h22 = H[2, 0], H[2, 1], H[2, 2]
-    l00, l01, l02 = L[0, 0], L[0, 1], L[0, 2]
-    l10, l11, l12 = L[1, 0], L[1, 1], L[1, 2]
-    l20, l21, l22 = L[2, 0], L[2, 1], L[2, 2]
+    g = _geometry_tuple(H, L)
+    law = _law_tuple(mat)
     # local accumulators (not the output array) so they stay in registers
     s_xx = s_xy = s_xz = s_yx = s_yy = s_yz = s_zx = s_zy = s_zz = 0.0
     k_x = k_y = k_z = 0.0
     contacts = 0.0
     fsum = 0.0
-    nh = hist.shape[1]
     for p in range(npairs):
+        (touch, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
+         d0, d1, d2, n0, n1, n2, kn) = _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, dt)
+        if not touch:
+            continue
         i = pi[p]
         j = pj[p]
-        a0 = s[j, 0] + shift[p, 0] - s[i, 0]
-        a1 = s[j, 1] + shift[p, 1] - s[i, 1]
-        a2 = s[j, 2] + shift[p, 2] - s[i, 2]
-        d0 = h00 * a0 + h01 * a1 + h02 * a2
-        d1 = h10 * a0 + h11 * a1 + h12 * a2
-        d2 = h20 * a0 + h21 * a1 + h22 * a2
-        dist2 = d0 * d0 + d1 * d1 + d2 * d2
-        ri = r[i]
-        rj = r[j]
-        rsum = ri + rj
-        if dist2 >= rsum * rsum:
-            if hist[p, H_N] != 0.0 or hist[p, H_N + 1] != 0.0 or hist[p, H_N + 2] != 0.0:
-                for c in range(nh):
-                    hist[p, c] = 0.0
-            continue
-        dist = math.sqrt(dist2)
-        inv = 1.0 / dist
-        n0 = d0 * inv
-        n1 = d1 * inv
-        n2 = d2 * inv
-        overlap = rsum - dist
-        # velocity of j relative to i at the contact: fluctuation + affine (L d) + spins
-        wi0, wi1, wi2 = w[i, 0], w[i, 1], w[i, 2]
-        wj0, wj1, wj2 = w[j, 0], w[j, 1], w[j, 2]
-        c0 = -(rj * wj0 + ri * wi0)
-        c1 = -(rj * wj1 + ri * wi1)
-        c2 = -(rj * wj2 + ri * wi2)
-        v0 = u[j, 0] - u[i, 0] + l00 * d0 + l01 * d1 + l02 * d2 + (c1 * n2 - c2 * n1)
-        v1 = u[j, 1] - u[i, 1] + l10 * d0 + l11 * d1 + l12 * d2 + (c2 * n0 - c0 * n2)
-        v2 = u[j, 2] - u[i, 2] + l20 * d0 + l21 * d1 + l22 * d2 + (c0 * n1 - c1 * n0)
-        vn = v0 * n0 + v1 * n1 + v2 * n2
-        wsum_n = (wi0 + wj0) * n0 + (wi1 + wj1) * n1 + (wi2 + wj2) * n2
-        fx, fy, fz, mx, my, mz, kn = linear_rolling_law(
-            hist, p, ri, rj, overlap, n0, n1, n2,
-            v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
-            wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
-            young, nu, alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting,
-        )
-        # torques of the force about each centre: lever arms to the middle of the overlap
-        li = ri - 0.5 * overlap
-        lj = rj - 0.5 * overlap
-        tx = n1 * fz - n2 * fy
-        ty = n2 * fx - n0 * fz
-        tz = n0 * fy - n1 * fx
         force[i, 0] -= fx
         force[i, 1] -= fy
         force[i, 2] -= fz
         force[j, 0] += fx
         force[j, 1] += fy
         force[j, 2] += fz
-        torque[i, 0] += -li * tx - mx
-        torque[i, 1] += -li * ty - my
-        torque[i, 2] += -li * tz - mz
-        torque[j, 0] += -lj * tx + mx
-        torque[j, 1] += -lj * ty + my
-        torque[j, 2] += -lj * tz + mz
+        torque[i, 0] += tix
+        torque[i, 1] += tiy
+        torque[i, 2] += tiz
+        torque[j, 0] += tjx
+        torque[j, 1] += tjy
+        torque[j, 2] += tjz
         s_xx += fx * d0
         s_xy += fx * d1
         s_xz += fx * d2
@@ -251,8 +272,80 @@ def contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force
     sums[9], sums[10], sums[11] = k_x, k_y, k_z
     sums[12] = contacts
     sums[13] = fsum
-    for k in range(14, sums.shape[0]):
+
+
+@jit(parallel=True)
+def contact_forces_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force,
+                            torque, sums, start, jstart, jpairs, pair_out, block_sums):
+    """The same as :func:`contact_forces`, on all threads, with results independent of the
+    number of threads: pass 1 computes each pair into its own row of ``pair_out`` (force on j,
+    torque on i, torque on j) and each fixed block of pairs its own row of ``block_sums``;
+    pass 2 gathers every particle's force in a fixed order (its pairs as i, then as j, via the
+    ``jstart``/``jpairs`` index); the block sums are added in order.
+    """
+    g = _geometry_tuple(H, L)
+    law = _law_tuple(mat)
+    nblocks = (npairs + PAIR_BLOCK - 1) // PAIR_BLOCK
+    for b in numba.prange(nblocks):
+        acc = np.zeros(14)
+        for p in range(b * PAIR_BLOCK, min(npairs, (b + 1) * PAIR_BLOCK)):
+            (touch, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
+             d0, d1, d2, n0, n1, n2, kn) = _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, dt)
+            pair_out[p, 0] = fx
+            pair_out[p, 1] = fy
+            pair_out[p, 2] = fz
+            pair_out[p, 3] = tix
+            pair_out[p, 4] = tiy
+            pair_out[p, 5] = tiz
+            pair_out[p, 6] = tjx
+            pair_out[p, 7] = tjy
+            pair_out[p, 8] = tjz
+            if touch:
+                acc[0] += fx * d0
+                acc[1] += fx * d1
+                acc[2] += fx * d2
+                acc[3] += fy * d0
+                acc[4] += fy * d1
+                acc[5] += fy * d2
+                acc[6] += fz * d0
+                acc[7] += fz * d1
+                acc[8] += fz * d2
+                acc[9] += kn * d0 * d0 * n0 * n0
+                acc[10] += kn * d1 * d1 * n1 * n1
+                acc[11] += kn * d2 * d2 * n2 * n2
+                acc[12] += 1.0
+                acc[13] += math.sqrt(fx * fx + fy * fy + fz * fz)
+        for k in range(14):
+            block_sums[b, k] = acc[k]
+    n = s.shape[0]
+    for i in numba.prange(n):
+        f0 = f1 = f2 = t0 = t1 = t2 = 0.0
+        for p in range(start[i], start[i + 1]):
+            f0 -= pair_out[p, 0]
+            f1 -= pair_out[p, 1]
+            f2 -= pair_out[p, 2]
+            t0 += pair_out[p, 3]
+            t1 += pair_out[p, 4]
+            t2 += pair_out[p, 5]
+        for m in range(jstart[i], jstart[i + 1]):
+            p = jpairs[m]
+            f0 += pair_out[p, 0]
+            f1 += pair_out[p, 1]
+            f2 += pair_out[p, 2]
+            t0 += pair_out[p, 6]
+            t1 += pair_out[p, 7]
+            t2 += pair_out[p, 8]
+        force[i, 0] = f0
+        force[i, 1] = f1
+        force[i, 2] = f2
+        torque[i, 0] = t0
+        torque[i, 1] = t1
+        torque[i, 2] = t2
+    for k in range(14):
         sums[k] = 0.0
+    for b in range(nblocks):
+        for k in range(14):
+            sums[k] += block_sums[b, k]
 
 
 @jit

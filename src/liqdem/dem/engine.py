@@ -15,8 +15,8 @@ import numpy as np
 
 from ._jit import jit
 from .cell import advance_cell, det3, inverse3
-from .contact import M_TAN_PHI, contact_forces
-from .integrate import leapfrog, mean_resultant
+from .contact import M_TAN_PHI, contact_forces, contact_forces_parallel
+from .integrate import leapfrog, leapfrog_parallel, mean_resultant
 from .neighbours import PairList, list_is_valid
 
 # controller vector layout: per axis a mode (strain rate or stress target); rates are
@@ -83,18 +83,26 @@ def _control(L, ctrl, sums, vol, t, dt):
 @jit
 def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs,
               s_ref, H_ref_inv, skin, rmax, mat, damping, ctrl, nsteps, sample_every,
-              samples, force, torque, sums):
+              samples, force, torque, sums, parallel, start, jstart, jpairs, pair_out,
+              block_sums):
     """Run up to ``nsteps`` steps; return (steps done, status, samples written).
 
     ``clock`` = [t, dt, step counter]; a sample row is written every ``sample_every`` steps of the
-    global counter (SAMPLE_FIELDS).
+    global counter (SAMPLE_FIELDS). ``parallel`` selects the threaded kernels, whose results do
+    not depend on the number of threads (they differ from the serial ones by rounding only).
     """
     dt = clock[1]
     nsamp = 0
     cap = samples.shape[0]
     for step in range(nsteps):
         t = clock[0]
-        contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force, torque, sums)
+        if parallel:
+            contact_forces_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt,
+                                    force, torque, sums, start, jstart, jpairs, pair_out,
+                                    block_sums)
+        else:
+            contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force,
+                           torque, sums)
         vol = det3(H)
         _control(L, ctrl, sums, vol, t, dt)
         if sample_every > 0 and int(clock[2]) % sample_every == 0:
@@ -121,11 +129,15 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs
             if not (math.isfinite(row[4]) and math.isfinite(row[5]) and math.isfinite(row[6])):
                 return step, STATUS_DIVERGED, nsamp
         Hinv = inverse3(H)
-        leapfrog(s, u, w, force, torque, inv_m, inv_I, Hinv, dt, damping)
         advance_cell(H, L, dt)
+        if parallel:
+            disp2 = leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, H, dt,
+                                      damping, s_ref)
+        else:
+            disp2 = leapfrog(s, u, w, force, torque, inv_m, inv_I, Hinv, H, dt, damping, s_ref)
         clock[0] = t + dt
         clock[2] += 1.0
-        if not list_is_valid(s, s_ref, H, H_ref_inv, skin, rmax):
+        if not list_is_valid(disp2, H, H_ref_inv, skin, rmax):
             return step + 1, STATUS_REBUILD, nsamp
     return nsteps, STATUS_DONE, nsamp
 
@@ -141,7 +153,7 @@ class System:
     """
 
     def __init__(self, radii, H, s, mat, density, damping=0.2, dt=None, dt_safety=0.5,
-                 skin_factor=0.3):
+                 skin_factor=0.3, parallel=False):
         self.r = np.ascontiguousarray(radii, dtype=float)
         n = self.r.shape[0]
         self.H = np.array(H, dtype=float)
@@ -155,6 +167,7 @@ class System:
         self.inv_m = 1.0 / mass
         self.inv_I = 1.0 / (0.4 * mass * self.r**2)
         self.damping = float(damping)
+        self.parallel = bool(parallel)
         self.skin = skin_factor * float(np.mean(self.r))
         self.rmax = float(self.r.max())
         if dt is None:
@@ -203,7 +216,8 @@ class System:
                 self.s, self.u, self.w, self.r, self.inv_m, self.inv_I, self.H, self.L,
                 self.clock, p.pi, p.pj, p.shift, p.hist, p.count, p.s_ref, p.H_ref_inv,
                 self.skin, self.rmax, self.mat, self.damping, ctrl, left, int(sample_every),
-                samples, self.force, self.torque, self.sums,
+                samples, self.force, self.torque, self.sums, self.parallel, p.start,
+                p.jstart, p.jpairs, p.pair_out, p.block_sums,
             )
             if k:
                 out.append(samples[:k].copy())
@@ -260,6 +274,7 @@ class System:
         p.s_ref[:] = snap["s_ref"]
         p.H_ref_inv = np.array(snap["H_ref_inv"], dtype=float)
         p.count = count
+        p._index()
 
     def set_friction(self, friction_deg: float) -> None:
         """Change the friction angle of the material and of every existing contact."""

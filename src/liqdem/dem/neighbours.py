@@ -24,6 +24,8 @@ from .cell import inverse3, perpendicular_widths
 HISTORY = 10  # per-pair history: shear force (3), rolling moment (3), twisting moment, normal (3)
 H_FS, H_MR, H_MT, H_N = 0, 3, 6, 7
 
+PAIR_BLOCK = 256  # pairs per block of the parallel contact loop (fixed: thread-independent sums)
+
 BUILD_OK = 0
 BUILD_OVERFLOW = -1
 BUILD_CELL_TOO_SMALL = -2
@@ -43,10 +45,11 @@ def wrap_positions(s, pi, pj, shift, npairs):
         for k in range(3):
             f = math.floor(s[i, k])
             if f != 0.0:
-                w[i, k] = int(f)
                 s[i, k] -= f
-                if s[i, k] >= 1.0:  # rounding of a value just below an integer
+                if s[i, k] >= 1.0:  # a value just below an integer rounds up to the next one
                     s[i, k] = 0.0
+                    f += 1.0
+                w[i, k] = int(f)
     for p in range(npairs):
         i = pi[p]
         j = pj[p]
@@ -184,8 +187,11 @@ def carry_history(old_start, old_pj, old_shift, old_hist, new_start, new_pj, new
 
 
 @jit
-def list_is_valid(s, s_ref, H, H_ref_inv, skin, rmax):
-    """True while no pair outside the list can have come into contact (module docstring)."""
+def list_is_valid(max_disp2, H, H_ref_inv, skin, rmax):
+    """True while no pair outside the list can have come into contact (module docstring).
+
+    ``max_disp2`` is the largest squared fluctuation displacement since the build.
+    """
     F = H @ H_ref_inv
     eps = 0.0
     for a in range(3):
@@ -194,9 +200,13 @@ def list_is_valid(s, s_ref, H, H_ref_inv, skin, rmax):
             eps += v * v
     eps = math.sqrt(eps)
     budget = skin - eps * (2.0 * rmax + skin)
-    if budget <= 0.0:
-        return False
-    limit = 0.25 * budget * budget  # (budget / 2)^2
+    return budget > 0.0 and 4.0 * max_disp2 < budget * budget
+
+
+@jit
+def displacements2(s, s_ref, H):
+    """Largest squared fluctuation displacement |H (s - s_ref)|^2 (for checks outside a step)."""
+    m = 0.0
     for i in range(s.shape[0]):
         a0 = s[i, 0] - s_ref[i, 0]
         a1 = s[i, 1] - s_ref[i, 1]
@@ -204,9 +214,24 @@ def list_is_valid(s, s_ref, H, H_ref_inv, skin, rmax):
         dx = H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2
         dy = H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2
         dz = H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2
-        if dx * dx + dy * dy + dz * dz > limit:
-            return False
-    return True
+        m = max(m, dx * dx + dy * dy + dz * dz)
+    return m
+
+
+@jit
+def index_by_j(pj, count, n, jstart, jpairs):
+    """CSR of the pairs in which each particle is j (pair indices ascending)."""
+    for k in range(n + 1):
+        jstart[k] = 0
+    for p in range(count):
+        jstart[pj[p] + 1] += 1
+    for k in range(n):
+        jstart[k + 1] += jstart[k]
+    fill = jstart[:-1].copy()
+    for p in range(count):
+        j = pj[p]
+        jpairs[fill[j]] = p
+        fill[j] += 1
 
 
 @jit
@@ -296,6 +321,16 @@ class PairList:
         self.s_ref[:] = s
         self.H_ref_inv = inverse3(H)
         self.builds += 1
+        self._index()
+
+    def _index(self):
+        """The j-index and work arrays of the parallel contact loop."""
+        cap = self.capacity
+        self.jstart = np.zeros(self.n + 1, dtype=np.int64)
+        self.jpairs = np.zeros(cap, dtype=np.int64)
+        index_by_j(self.pj, self.count, self.n, self.jstart, self.jpairs)
+        self.pair_out = np.zeros((cap, 9))
+        self.block_sums = np.zeros(((cap + PAIR_BLOCK - 1) // PAIR_BLOCK, 14))
 
 
 def overlapping_particles(s: np.ndarray, r: np.ndarray, H: np.ndarray) -> np.ndarray:

@@ -49,13 +49,24 @@ def build_material(cfg: Config, friction_deg: float | None = None) -> np.ndarray
     )
 
 
+def configure_threads(cfg: Config) -> None:
+    """Set the number of threads of the parallel kernels (numerics.threads; 0: all cores)."""
+    import numba
+
+    if cfg.numerics.parallel:
+        limit = numba.config.NUMBA_NUM_THREADS
+        numba.set_num_threads(min(cfg.numerics.threads or limit, limit))
+
+
 def build_system(cfg: Config, radii: np.ndarray, H: np.ndarray, s: np.ndarray,
                  friction_deg: float | None = None) -> System:
     """A :class:`System` with the configured contact law and numerics."""
     m = cfg.material
     mat = build_material(cfg, friction_deg)
+    configure_threads(cfg)
     return System(radii, H, s, mat, m.density_kg_m3, damping=m.damping,
-                  dt_safety=cfg.numerics.dt_safety, skin_factor=cfg.numerics.skin)
+                  dt_safety=cfg.numerics.dt_safety, skin_factor=cfg.numerics.skin,
+                  parallel=cfg.numerics.parallel)
 
 
 @dataclass
@@ -103,21 +114,30 @@ def equilibrate(system: System, ctrl: np.ndarray, target: float, cfg: Config, d5
             progress(stage, {**st, "steps": system.steps})
 
 
-def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
-    """Make the specimen that ``cfg.sample`` describes; raises PreparationError if impossible."""
+def draw_specimen(cfg: Config) -> tuple[np.ndarray, np.random.Generator]:
+    """The specimen's diameters (mm) and the generator that places them; checks that they fit."""
     sc = cfg.sample
-    t_start = time.perf_counter()
     grading = grading_from_config(sc.grading)
     rng = np.random.default_rng(np.random.SeedSequence(sc.seed))
     diameters = grading.draw_diameters(sc.particles, rng, by=sc.draw)
-    radii = diameters * 0.5e-3
-    side = sc.gas_cell_mm * 1e-3
-    solid = float(np.sum(4.0 / 3.0 * np.pi * radii**3))
+    side = sc.gas_cell_mm
+    solid = float(np.sum(np.pi / 6.0 * diameters**3))
     if solid > 0.3 * side**3:
         raise ConfigError(
             f"sample.gas_cell_mm = {sc.gas_cell_mm:g}: too small for {sc.particles} particles "
             f"(solid fraction {solid / side**3:.2f}); allowed: a cell with solid fraction <= 0.3"
         )
+    return diameters, rng
+
+
+def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
+    """Make the specimen that ``cfg.sample`` describes; raises PreparationError if impossible."""
+    sc = cfg.sample
+    t_start = time.perf_counter()
+    grading = grading_from_config(sc.grading)
+    diameters, rng = draw_specimen(cfg)
+    radii = diameters * 0.5e-3
+    side = sc.gas_cell_mm * 1e-3
     H = np.eye(3) * side
     s = random_gas(radii, H, rng)
     order = morton_order(s)  # spatial order in memory, kept by the affine compression
@@ -160,9 +180,16 @@ def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
         while True:
             trial = max(phi - step, 0.0)
             system.set_friction(trial)
+            system.run(cfg.numerics.friction_stage_steps, ctrl)  # let the packing respond
             st_new = equilibrate(system, ctrl, p0, cfg, d50, f"friction {trial:.2f} deg", progress)
-            if st_new["e"] >= target - tol or step < 1e-3:
+            if st_new["e"] >= target - tol:
                 break
+            if step < 1e-3:
+                raise PreparationError(
+                    f"sample.void_ratio = {target:g}: unreachable with this specimen; the packing "
+                    f"collapses from e = {st['e']:.4f} to e = {st_new['e']:.4f} when the friction "
+                    f"falls below {phi:.3f} deg (try another seed or more particles)"
+                )
             system.restore(saved)  # overshoot: undo the step and take half of it
             step *= 0.5
         phi, st = trial, st_new
@@ -192,6 +219,10 @@ def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
         "grading_curve": grading.statistics(),
     }
     if abs(st["e"] - target) > tol:
-        info["warning"] = (f"void ratio {st['e']:.4f} after setting the test friction "
-                           f"{test_phi:g} deg misses the target {target:g} by more than {tol:g}")
+        raise PreparationError(
+            f"sample.void_ratio = {target:g}: missed; e = {st['e']:.4f} after the test friction "
+            f"{test_phi:g} deg was set (friction reduction stopped at {phi:.3f} deg with "
+            f"e = {stages[-2]['void_ratio']:.4f}); allowed: a target the packing can hold at the "
+            f"test friction, or a test friction at or above {phi:.3f} deg"
+        )
     return PreparedSpecimen(system, diameters, info)

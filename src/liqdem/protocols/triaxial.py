@@ -199,7 +199,7 @@ class CyclicTest(_Test):
         cols = [str(c) for c in st["cycle_columns"]]
         self.cycles = []
         for values in np.atleast_2d(st["cycles"]) if len(cols) else []:
-            row = dict(zip(cols, (float(v) for v in values)))
+            row = dict(zip(cols, (float(v) for v in values), strict=True))
             row["cycle"] = int(row["cycle"])
             self.cycles.append(row)
 
