@@ -49,13 +49,13 @@ YADE_SCRIPT = HERE / "yade_run.py"
 
 # --- liqdem side ---------------------------------------------------------------------------
 
-def test_config(specimen: Path, args):
+def liqdem_config(specimen: Path, args):
     """The configuration ``liqdem cyclic SPECIMEN ...`` would use, with the options given."""
-    from liqdem.config import load
+    from liqdem.config import load, parse_set
     from liqdem.store import RunDir
 
     base = RunDir(specimen).read().get("config", {})
-    overrides = {}
+    overrides = parse_set(args.set)
     if args.strain is not None:
         overrides["cyclic.strain_pct"] = args.strain
     if args.frequency is not None:
@@ -204,17 +204,22 @@ def print_state(liq: dict, yade: dict) -> None:
         print(f"  {label:<38}{liq[key]:>10.5g}  {yade[key]:>10.5g}")
 
 
-def first_cycle_table(liq: pd.DataFrame, yad: pd.DataFrame, period: float, liq0: dict,
-                      points: int = 20) -> pd.DataFrame:
-    """q of both codes interpolated at ``points`` + 1 instants of the first cycle.
+def with_initial(liq: pd.DataFrame, liq0: dict) -> pd.DataFrame:
+    """liqdem's table with its state at the start of the test as the first row.
 
-    Both tables count time from the start of the test; liqdem's first recorded state may come a
-    few steps after it (it samples on its global step counter), so its initial state is put first.
+    liqdem samples on its global step counter, so its first recorded state may come a few steps
+    after the start; YADE records the start itself.
     """
-    t = np.linspace(0.0, period, points + 1)
     start = pd.DataFrame({"t_s": [0.0], "eps_zz_pct": [0.0], "q_kPa": [liq0["q_kPa"]],
                           "p_kPa": [liq0["p_kPa"]]})
-    liq = pd.concat([start, liq[liq["t_s"] > 0]], ignore_index=True)
+    return pd.concat([start, liq[liq["t_s"] > 0]], ignore_index=True)
+
+
+def first_cycle_table(liq: pd.DataFrame, yad: pd.DataFrame, period: float,
+                      points: int = 20) -> pd.DataFrame:
+    """q of both codes interpolated at ``points`` + 1 instants of the first cycle (time from the
+    start of the test in both tables)."""
+    t = np.linspace(0.0, period, points + 1)
     tl = liq["t_s"].to_numpy()
     return pd.DataFrame({
         "t_over_T": t / period,
@@ -232,14 +237,24 @@ def print_table(df: pd.DataFrame, title: str) -> None:
     print(df.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
 
 
-def print_speed(liq: dict, yade: dict) -> None:
+def liqdem_threads(cfg) -> str:
+    if not cfg.numerics.parallel:
+        return "serial"
+    import numba
+
+    return f"{numba.get_num_threads()} threads"
+
+
+def print_speed(liq: dict, yade: dict, cfg, yade_threads: int) -> None:
     rl = rate(liq["steps"], liq["particles"], liq["wall_s"])
     ry = rate(yade["steps"], yade["particles"], yade["wall_s"])
-    print("\nspeed                         steps   particles   wall (s)   particle-steps/s")
-    print(f"  liqdem             {liq['steps']:>12d}  {liq['particles']:>10d}  "
-          f"{liq['wall_s']:>9.2f}  {rl:>17,.0f}")
-    print(f"  YADE (-j1, O.run)  {yade['steps']:>12d}  {yade['particles']:>10d}  "
-          f"{yade['wall_s']:>9.2f}  {ry:>17,.0f}")
+    lab_l = f"liqdem ({liqdem_threads(cfg)})"
+    lab_y = f"YADE (-j{yade_threads}, O.run)"
+    print(f"\n{'speed':<24}{'steps':>10}  {'particles':>10}  {'wall (s)':>9}  "
+          f"{'particle-steps/s':>17}")
+    for lab, d, r in ((lab_l, liq, rl), (lab_y, yade, ry)):
+        print(f"  {lab:<22}{d['steps']:>10d}  {d['particles']:>10d}  {d['wall_s']:>9.2f}  "
+              f"{r:>17,.0f}")
     print(f"  ratio liqdem / YADE: {rl / ry:.2f}")
 
 
@@ -257,16 +272,16 @@ def do_cyclic(args, specimen, cfg, system, liq0, export, out):
     liq_ts["t_s"] -= system.t  # liqdem's clock continues the specimen's: start the test at 0
     liq_cy = pd.read_csv(run.path / "cycles.csv")
     print("# YADE cyclic test", file=sys.stderr, flush=True)
-    ys = run_yade(args.yade, export, yade_params(args, cfg, "cyclic", system), out / "yade",
+    ys = run_yade(args.yade, export, yade_params(args, cfg, "cyclic", system), out / "yade_cyclic",
                   args.threads)
-    y_ts = pd.read_csv(out / "yade" / "yade_timeseries.csv")
-    y_cy = pd.read_csv(out / "yade" / "yade_cycles.csv")
+    y_ts = pd.read_csv(out / "yade_cyclic" / "yade_timeseries.csv")
+    y_cy = pd.read_csv(out / "yade_cyclic" / "yade_cycles.csv")
     liq_ts.to_csv(out / "liqdem_timeseries.csv", index=False)
     y_ts.to_csv(out / "yade_timeseries.csv", index=False)
 
     print_state(liq0, ys["before_test"])
     period = 1.0 / cfg.cyclic.frequency_Hz
-    first = first_cycle_table(liq_ts, y_ts, period, liq0)
+    first = first_cycle_table(with_initial(liq_ts, liq0), y_ts, period)
     first.to_csv(out / "first_cycle.csv", index=False)
     print_table(first[["t_over_T", "eps_zz_pct_liqdem", "q_kPa_liqdem", "q_kPa_yade",
                        "p_kPa_liqdem", "p_kPa_yade"]],
@@ -283,7 +298,7 @@ def do_cyclic(args, specimen, cfg, system, liq0, export, out):
     print(f"\nN_U (q_max <= {cfg.cyclic.delta_f:g} q_max,1): liqdem {summ['N_U']}, "
           f"YADE {ys['N_U']}  (cycles run: {summ['cycles_run']} / {ys['cycles_run']})")
     print_speed({"steps": int(summ["steps"]), "particles": int(summ["particles"]),
-                 "wall_s": float(summ["wall_s"])}, ys)
+                 "wall_s": float(summ["wall_s"])}, ys, cfg, args.threads)
 
 
 def do_monotonic(args, specimen, cfg, system, liq0, export, out):
@@ -305,6 +320,7 @@ def do_monotonic(args, specimen, cfg, system, liq0, export, out):
     y_ts.to_csv(out / "yade_monotonic_timeseries.csv", index=False)
     print_state(liq0, ys["before_test"])
     eps = np.linspace(0.0, mc.strain_pct, 21)
+    liq_ts = with_initial(liq_ts, liq0)
     tab = pd.DataFrame({
         "eps_zz_pct": eps,
         "q_kPa_liqdem": np.interp(eps, liq_ts["eps_zz_pct"], liq_ts["q_kPa"]),
@@ -314,8 +330,11 @@ def do_monotonic(args, specimen, cfg, system, liq0, export, out):
     })
     tab.to_csv(out / "monotonic.csv", index=False)
     print_table(tab, "monotonic undrained compression: q(eps), p(eps) (kPa)")
-    print_speed({"steps": int(summ["steps"]), "particles": system.n,
-                 "wall_s": float(summ["wall_s"])}, ys)
+    # the steps of the test itself (the summary's "steps" is liqdem's clock, which goes on from
+    # the specimen's preparation): MonotonicTest.run makes exactly this many
+    steps = int(math.ceil((mc.strain_pct / 100.0) / (mc.rate_pct_s / 100.0) / system.dt))
+    print_speed({"steps": steps, "particles": system.n, "wall_s": float(summ["wall_s"])}, ys,
+                cfg, args.threads)
 
 
 def do_speed(args, specimen, cfg, system, export, out):
@@ -327,7 +346,7 @@ def do_speed(args, specimen, cfg, system, export, out):
                   out / "yade_speed", args.threads)
     print(f"\n{system.n} particles, dt {system.dt:.4g} s, {cfg.cyclic.strain_pct:g} % at "
           f"{cfg.cyclic.frequency_Hz:g} Hz")
-    print_speed(liq, ys)
+    print_speed(liq, ys, cfg, args.threads)
 
 
 def main(argv=None) -> None:
@@ -351,6 +370,9 @@ def main(argv=None) -> None:
                          "with fresh]")
     ap.add_argument("--settle-steps", type=int, default=200_000,
                     help="cap on the settling steps [200000]")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override a liqdem configuration key, as `liqdem cyclic --set` "
+                         "(e.g. numerics.parallel=true)")
     ap.add_argument("--yade", default="yade", help="YADE executable [yade]")
     ap.add_argument("--threads", type=int, default=1, help="YADE threads (-j) [1]")
     ap.add_argument("-o", "--output", type=Path, required=True, help="output directory")
@@ -359,13 +381,15 @@ def main(argv=None) -> None:
         args.settle = "none" if args.history == "transfer" else "servo"
     if args.strain is None and args.monotonic is None and args.steps is None:
         ap.error("give --strain (cyclic), --monotonic PCT, or --steps N")
+    if args.steps is not None and args.steps < 1:
+        ap.error("--steps N: N must be at least 1")
     if shutil.which(args.yade) is None:
         ap.error(f"--yade {args.yade}: not found")
 
     from liqdem.api import load_specimen
 
     specimen = args.specimen
-    cfg = test_config(specimen, args)
+    cfg = liqdem_config(specimen, args)
     out = args.output
     out.mkdir(parents=True, exist_ok=True)
     system, _ = load_specimen(specimen, cfg)

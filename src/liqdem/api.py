@@ -232,6 +232,9 @@ def _run_cyclic(run: RunDir, test, cfg: Config, q_ref, progress) -> RunDir:
         raise
     wall = wall_before + time.perf_counter() - t_wall
     n_u = test.n_liquefied
+    from .psd import specimen_statistics
+
+    grading = specimen_statistics(2e3 * test.system.r)
     summary = {
         "strain_pct": cfg.cyclic.strain_pct,
         "frequency_Hz": cfg.cyclic.frequency_Hz,
@@ -248,6 +251,7 @@ def _run_cyclic(run: RunDir, test, cfg: Config, q_ref, progress) -> RunDir:
         "steps_per_cycle": test.steps_per_cycle,
         "wall_s": wall,
         "particles": test.system.n,
+        **{k: grading[k] for k in ("D10_mm", "D50_mm", "D60_mm", "D80_mm", "Cu", "CC_pct")},
     }
     cycles = pd.DataFrame(test.cycles)
     if q_ref is not None:

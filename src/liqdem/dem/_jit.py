@@ -7,7 +7,14 @@ flags that cannot change the meaning of a comparison with zero or a NaN test (no
 
 from __future__ import annotations
 
+import os
+
 import numba
+
+# OpenMP first: its parallel regions start in about a microsecond, TBB's and the workqueue's
+# in about a hundred (measured here), which decides whether threads pay off per time step.
+if "NUMBA_THREADING_LAYER" not in os.environ and "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
+    numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
 
 FASTMATH = {"contract", "arcp", "reassoc", "nsz"}
 

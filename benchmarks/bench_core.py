@@ -1,0 +1,150 @@
+"""Speed of the DEM core in the cyclic phase: particle-steps per second against N and threads.
+
+    python benchmarks/bench_core.py                       # N = 1000 3000 10000 30000
+    python benchmarks/bench_core.py --sizes 1000 3000 --steps 3000 --yade
+
+For each N a 100 kPa, e = 0.608 specimen of the paper's sand is prepared once (kept in the
+liqdem specimen cache, $LIQDEM_CACHE or ~/.cache/liqdem) and the cyclic loading of the paper
+(0.22 %, 0.0083 Hz, constant volume) is run for ``--steps`` steps in a fresh process per
+configuration: the serial kernels, and the threaded ones with 1 and 2 threads. Printed: the
+particle-steps per second, the cost per particle-step relative to N = 3000, the speed-up of 2
+threads, the peak memory of the process, and (``--yade``) the same steps in YADE 2023.02a on one
+thread through ``yade_crosscheck.py --steps`` with the ratio. Also the compile time (empty numba
+cache) and the first-call latency of a second process (warm cache).
+
+Run it on an otherwise idle machine: the figures are wall-clock times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+CHILD = textwrap.dedent("""
+    import json, resource, sys, time
+    import numba
+    from liqdem import api
+    from liqdem.config import load
+    from liqdem.dem import strain_control
+    path, steps, mode, threads = sys.argv[1], int(sys.argv[2]), sys.argv[3], int(sys.argv[4])
+    cfg = load(None, {"numerics.parallel": mode == "parallel", "numerics.threads": threads})
+    system, _ = api.load_specimen(path, cfg)
+    w = 2 * 3.141592653589793 * 0.0083
+    a = 0.0022 * w
+    ctrl = strain_control(amplitude=(-0.5 * a, -0.5 * a, a), omega=w)
+    system.run(20, ctrl)                      # compile or load the kernels
+    t = time.perf_counter()
+    system.run(steps, ctrl)
+    wall = time.perf_counter() - t
+    print(json.dumps({"n": system.n, "steps": steps, "wall_s": wall,
+                      "pairs": system.pairs.count, "contacts": system.measure()["contacts"],
+                      "rebuilds": system.pairs.builds,
+                      "peak_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                      "threads": numba.get_num_threads()}))
+""")
+
+TINY = textwrap.dedent("""
+    import time
+    t0 = time.perf_counter()
+    import numpy as np
+    from liqdem.dem import System, material_vector, strain_control
+    mat = material_vector(6e8, 0.2, 2, 2, 17, 0.15, -1)
+    s = System(np.full(8, 1e-4), np.eye(3) * 2e-3, np.random.default_rng(0).random((8, 3)), mat, 1e12)
+    s.run(10, strain_control(rate=(0, 0, 1e-3)))
+    print(time.perf_counter() - t0)
+""")
+
+
+def specimen(n: int) -> Path:
+    from liqdem import api
+    from liqdem.config import load
+
+    cfg = load(None, {"sample.particles": n})
+    return api.cached_specimen(cfg, message=lambda m: print(f"# {m}", file=sys.stderr)).path
+
+
+def child(path: Path, steps: int, mode: str, threads: int) -> dict:
+    env = dict(os.environ, NUMBA_NUM_THREADS=str(max(threads, 1)))
+    out = subprocess.run([sys.executable, "-c", CHILD, str(path), str(steps), mode, str(threads)],
+                         capture_output=True, text=True, env=env, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def startup_times() -> tuple[float, float]:
+    """(seconds with an empty numba cache, seconds of a second process with a warm cache)."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-c", TINY], env=env, check=True, capture_output=True)
+        cold = time.perf_counter() - t
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-c", TINY], env=env, check=True, capture_output=True)
+        warm = time.perf_counter() - t
+    return cold, warm
+
+
+def yade_speed(path: Path, steps: int) -> float | None:
+    script = HERE / "yade_crosscheck.py"
+    with tempfile.TemporaryDirectory() as out:
+        res = subprocess.run([sys.executable, str(script), str(path), "--strain", "0.22",
+                              "--steps", str(steps), "-o", out, "--json"],
+                             capture_output=True, text=True)
+        if res.returncode != 0:
+            print(f"# yade run failed: {res.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
+            return None
+        return json.loads(res.stdout.strip().splitlines()[-1])["yade_particle_steps_per_s"]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 3000, 10000, 30000])
+    ap.add_argument("--steps", type=int, default=None,
+                    help="steps per measurement (default: 3e7 particle-steps / N, at least 1000)")
+    ap.add_argument("--yade", action="store_true", help="also run YADE for the same steps")
+    ap.add_argument("--yade-steps", type=int, default=None, help="steps of the YADE runs")
+    args = ap.parse_args()
+
+    cold, warm = startup_times()
+    print(f"compile (empty numba cache): {cold:.1f} s; second process, warm cache: {warm:.2f} s")
+    rows = []
+    for n in args.sizes:
+        path = specimen(n)
+        steps = args.steps or max(1000, int(3e7 / n))
+        row = {"N": n}
+        for mode, threads in (("serial", 1), ("parallel", 1), ("parallel", 2)):
+            r = child(path, steps, mode, threads)
+            row[f"{mode}{threads}"] = r["n"] * r["steps"] / r["wall_s"]
+            row.setdefault("peak_MiB", r["peak_MiB"])
+            row.setdefault("pairs", r["pairs"])
+            row.setdefault("contacts", r["contacts"])
+        if args.yade:
+            row["yade"] = yade_speed(path, args.yade_steps or max(200, steps // 10))
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+
+    ref = next((r for r in rows if r["N"] == 3000), rows[0])
+    print()
+    print(f"{'N':>7} {'pairs':>8} {'serial':>10} {'par 1':>10} {'par 2':>10} {'2 vs 1':>7} "
+          f"{'cost/3000':>9} {'MiB':>6} {'YADE':>10} {'ratio':>6}   (particle-steps/s)")
+    for r in rows:
+        best1 = max(r["serial1"], r["parallel1"])
+        cost = (ref["serial1"] / r["serial1"])
+        yade = r.get("yade")
+        ratio = f"{r['serial1'] / yade:6.1f}" if yade else "     -"
+        yade_s = f"{yade:10.3g}" if yade else "         -"
+        print(f"{r['N']:>7} {r['pairs']:>8} {r['serial1']:10.3g} {r['parallel1']:10.3g} "
+              f"{r['parallel2']:10.3g} {r['parallel2'] / best1:7.2f} {cost:9.2f} "
+              f"{r['peak_MiB']:6.0f} {yade_s} {ratio}")
+
+
+if __name__ == "__main__":
+    main()
