@@ -300,7 +300,8 @@ def monotonic(cfg: Config, specimen: str | Path, out: str | Path, force: bool = 
         "e0": float(obs["void_ratio"].iloc[0]),
         "inertial_number": inertial_number(mc.rate_pct_s / 100, specimen_d50(system),
                                            system.density, test.p0),
-        "dt_s": system.dt, "steps": system.steps, "wall_s": time.perf_counter() - t_wall,
+        "dt_s": system.dt, "steps": system.steps - test.step0,
+        "wall_s": time.perf_counter() - t_wall,
     })
     run.finish(summary)
     return run

@@ -94,11 +94,14 @@ def equilibrate(system: System, ctrl: np.ndarray, target: float, cfg: Config, d5
     while True:
         st = _state(system)
         p = st["p"]
-        # strain-rate cap: fast while the particles do not touch, then by the inertial number
-        if p <= 1e-6 * target:
+        # strain-rate cap: fast while the particles hardly touch, then the rate whose inertial
+        # number at the target pressure is compression_inertial_number (a rate scaled on the
+        # momentary pressure would crawl through the dilute stage, where p is tiny)
+        if p < 0.01 * target:
             ctrl[C_MAXRATE] = gas_rate
         else:
-            ctrl[C_MAXRATE] = min(gas_rate, num.compression_inertial_number / (d50_m * math.sqrt(rho / p)))
+            quasi_static = num.compression_inertial_number / (d50_m * math.sqrt(rho / target))
+            ctrl[C_MAXRATE] = min(gas_rate, quasi_static)
         ok_stress = np.all(np.abs(st["sigma"] / target - 1.0) < num.stress_tolerance)
         if ok_stress and st["unbalanced"] < num.unbalanced_tolerance:
             st["steps"] = steps

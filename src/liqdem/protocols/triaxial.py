@@ -46,6 +46,19 @@ def observables(samples: np.ndarray, H0_diag: np.ndarray, volume0: float, solid_
     })
 
 
+def state_row(system: System, m: dict) -> np.ndarray:
+    """A sample row (SAMPLE_FIELDS) of the current state from ``system.measure()``."""
+    row = np.zeros(len(SAMPLE_FIELDS))
+    row[COL["t"]] = system.t
+    row[COL["Hxx"]], row[COL["Hyy"]], row[COL["Hzz"]] = np.diag(system.H)
+    sig = m["stress"]
+    row[COL["sxx"]], row[COL["syy"]], row[COL["szz"]] = np.diag(sig)
+    row[COL["sxy"]], row[COL["sxz"]], row[COL["syz"]] = sig[0, 1], sig[0, 2], sig[1, 2]
+    row[COL["contacts"]] = m["contacts"]
+    row[COL["unbalanced"]] = m["unbalanced"]
+    return row
+
+
 def liquefaction_cycle(q_max, delta_f: float = 0.1) -> int | None:
     """N_U: the first cycle (1-based) whose q_max <= delta_f * q_max of the first; None if none."""
     q = np.asarray(q_max, dtype=float)
@@ -90,16 +103,21 @@ class _Test:
         m = system.measure()
         self.p0 = float(np.trace(m["stress"]) / 3.0)
         self.t0 = system.t
-        self.samples = np.zeros((0, len(SAMPLE_FIELDS)))
+        self.step0 = system.steps
+        # the record starts with the initial state (the engine samples on its global step count)
+        self.samples = state_row(system, m)[None, :]
 
     def observe(self, samples: np.ndarray | None = None) -> pd.DataFrame:
+        """The record as a table; time counts from the start of the test."""
         rows = self.samples if samples is None else samples
-        return observables(rows, self.H0, self.volume0, self.solid, self.system.n)
+        obs = observables(rows, self.H0, self.volume0, self.solid, self.system.n)
+        obs["t_s"] -= self.t0
+        return obs
 
     def _base_state(self) -> dict:
         return {"H0": self.H0, "volume0": np.array(self.volume0), "p0": np.array(self.p0),
                 "t0": np.array(self.t0), "samples": self.samples,
-                "sample_every": np.array(self.sample_every)}
+                "sample_every": np.array(self.sample_every), "step0": np.array(self.step0)}
 
     def _load_base(self, st: dict) -> None:
         self.H0 = np.array(st["H0"])
@@ -108,6 +126,7 @@ class _Test:
         self.t0 = float(st["t0"])
         self.samples = np.array(st["samples"])
         self.sample_every = int(st["sample_every"])
+        self.step0 = int(st["step0"])
 
 
 class CyclicTest(_Test):
@@ -123,7 +142,6 @@ class CyclicTest(_Test):
         self.delta_f = delta_f
         self.cycles: list[dict] = []
         self.steps_per_cycle = steps_per_cycle
-        self.step0 = system.steps
 
     @property
     def period(self) -> float:
@@ -164,8 +182,7 @@ class CyclicTest(_Test):
             if on_chunk:
                 on_chunk((self.system.t - self.t0) / self.period)
         # cycle boundaries: the state at the end is sampled by the next cycle's first row
-        final = self.system.measure()
-        end_row = self._row_from_measure(final)
+        end_row = state_row(self.system, self.system.measure())
         t = self.samples[:, COL["t"]]
         inside = (t >= self.t0 + (n - 1) * self.period - 0.5 * dt)
         rows = np.concatenate([self.samples[inside], end_row[None, :]])
@@ -175,27 +192,14 @@ class CyclicTest(_Test):
         self.cycles.append(row)
         return row
 
-    def _row_from_measure(self, m: dict) -> np.ndarray:
-        row = np.zeros(len(SAMPLE_FIELDS))
-        row[COL["t"]] = self.system.t
-        row[COL["Hxx"]], row[COL["Hyy"]], row[COL["Hzz"]] = np.diag(self.system.H)
-        sig = m["stress"]
-        row[COL["sxx"]], row[COL["syy"]], row[COL["szz"]] = np.diag(sig)
-        row[COL["sxy"]], row[COL["sxz"]], row[COL["syz"]] = sig[0, 1], sig[0, 2], sig[1, 2]
-        row[COL["contacts"]] = m["contacts"]
-        row[COL["unbalanced"]] = m["unbalanced"]
-        return row
-
     def state(self) -> dict:
         st = self._base_state()
-        st["step0"] = np.array(self.step0)
         st["cycles"] = pd.DataFrame(self.cycles).to_numpy(dtype=float) if self.cycles else np.zeros((0, 0))
         st["cycle_columns"] = np.array(list(self.cycles[0]) if self.cycles else [], dtype="U32")
         return st
 
     def load_state(self, st: dict) -> None:
         self._load_base(st)
-        self.step0 = int(st["step0"])
         cols = [str(c) for c in st["cycle_columns"]]
         self.cycles = []
         for values in np.atleast_2d(st["cycles"]) if len(cols) else []:
@@ -225,7 +229,7 @@ class MonotonicTest(_Test):
     def run(self, chunks: int = 100, on_chunk: Callable[[float], None] | None = None) -> None:
         ctrl = self.controller()
         total = int(math.ceil(self.target / self.rate / self.system.dt))
-        done0 = self.system.steps
+        done0 = self.step0
         chunk = max(1, total // chunks)
         while self.system.steps - done0 < total:
             todo = min(chunk, total - (self.system.steps - done0))
