@@ -93,15 +93,16 @@ def startup_times() -> tuple[float, float]:
 
 
 def yade_speed(path: Path, steps: int) -> float | None:
+    """Particle-steps per second of YADE on the same specimen and loading (one thread)."""
     script = HERE / "yade_crosscheck.py"
     with tempfile.TemporaryDirectory() as out:
         res = subprocess.run([sys.executable, str(script), str(path), "--strain", "0.22",
-                              "--steps", str(steps), "-o", out, "--json"],
-                             capture_output=True, text=True)
+                              "--steps", str(steps), "-o", out], capture_output=True, text=True)
         if res.returncode != 0:
             print(f"# yade run failed: {res.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
             return None
-        return json.loads(res.stdout.strip().splitlines()[-1])["yade_particle_steps_per_s"]
+        y = json.loads((Path(out) / "yade_speed" / "yade_summary.json").read_text())
+        return y["particles"] * y["steps"] / y["wall_s"]
 
 
 def main():

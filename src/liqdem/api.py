@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from . import __version__
 from .config import Config
 from .store import STATE_FILE, RunDir, save_state, write_csv
 
@@ -65,6 +66,7 @@ def specimen_key(cfg: Config) -> str:
 
     d = cfg.to_dict()
     key = {k: d[k] for k in ("sample", "material", "numerics")}
+    key["liqdem"] = __version__
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
