@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from liqdem.dem import System, material_vector, strain_control
-from liqdem.dem.neighbours import random_gas
 
 
 def _packing(parallel: bool) -> System:
