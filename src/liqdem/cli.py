@@ -264,5 +264,7 @@ def monotonic(specimen, strain, rate, drained, friction, output, config_file, se
     emit([{"run": str(run.path), **s}], fmt, title="monotonic test")
 
 
+from .cli_analysis import register as _register_analysis; _register_analysis(main)  # noqa: E402, E702, I001
+
 if __name__ == "__main__":  # pragma: no cover
     main()

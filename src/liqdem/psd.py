@@ -166,3 +166,73 @@ def ottawa_f65_cov() -> np.ndarray:
     """The coefficient of variation of percent passing at each sieve of Table 2."""
     with resources.as_file(resources.files("liqdem") / "data" / "ottawa_f65.csv") as path:
         return pd.read_csv(path, comment="#")["cov"].to_numpy()
+
+
+def random_grading(rng: np.random.Generator, mean: Grading | None = None, cov=None,
+                   scale: float = 1.0, name: str = "random grading") -> Grading:
+    """A random grading curve around ``mean`` with the coefficient of variation ``cov`` x ``scale``.
+
+    Default: the Ottawa F-65 mean curve and COV of the paper's Table 2. The curve is built from
+    the coarsest sieve down by independent ratios, P_i = P_(i+1) V_i with V_i in [0, 1], so every
+    curve is monotone, 100 % at the coarsest sieve and 0 at the finest (where the mean is 0). Since
+    E[P_i] and E[P_i^2] are products of the ratios' moments, each V_i is given the mean
+    m_i / m_(i+1) and second moment E[P_i^2] / E[P_(i+1)^2]: an ensemble reproduces the mean and
+    COV at every sieve exactly in expectation, with no clipping (clipping at 100 % would bias both,
+    e.g. at the 0.425 mm sieve, mean 99.677 % and COV 0.007, where one standard deviation is twice
+    the mean retained fraction).
+
+    V_i is Beta distributed. Where the Beta of those moments would be singular at a bound (a shape
+    parameter below 1: a small mean fraction with a large spread, like that 0.425 mm sieve) V_i is
+    instead exactly at the bound with a probability pi and Beta(2, b) distributed away from it
+    otherwise, with pi and b matching the same two moments: most curves then have nothing retained
+    on that sieve and the others a little, which keeps the ensemble's sample COV close to its
+    target. Where the finer sieve has the smaller COV than the next coarser one allows (the ratio
+    would need a negative variance), V_i is taken as fixed and that sieve's COV is the coarser one's.
+    """
+    mean = ottawa_f65() if mean is None else mean
+    cov = ottawa_f65_cov() if cov is None else np.asarray(cov, dtype=float)
+    if cov.shape != mean.passing_pct.shape:
+        raise GradingError(f"{name}: need one COV per sieve ({mean.passing_pct.size}), got {cov.size}")
+    if not np.isfinite(scale) or scale < 0 or np.any(~np.isfinite(cov)) or np.any(cov < 0):
+        raise GradingError(f"{name}: COV and its scale must be finite and >= 0")
+    m = mean.passing_pct / 100.0
+    c = cov * scale
+    m2 = m**2 * (1.0 + c**2)
+    p = np.empty_like(m)
+    p[-1] = 1.0
+    for i in range(m.size - 2, -1, -1):
+        if m[i + 1] <= 0.0 or m[i] <= 0.0:
+            p[i] = 0.0
+            continue
+        mu = min(m[i] / m[i + 1], 1.0)
+        var = m2[i] / m2[i + 1] - mu**2
+        p[i] = p[i + 1] * _unit_variate(rng, mu, var, f"{name}: sieve {mean.diameters_mm[i]:g} mm")
+    p[0] = 0.0 if m[0] == 0.0 else p[0]
+    pct = np.minimum(np.maximum.accumulate(p * 100.0), 100.0)
+    pct[-1] = 100.0
+    return Grading(mean.diameters_mm.copy(), pct, name=name)
+
+
+def _unit_variate(rng: np.random.Generator, mu: float, var: float, where: str) -> float:
+    """One number in [0, 1] with mean ``mu`` and variance ``var`` (see :func:`random_grading`)."""
+    if mu >= 1.0 or mu <= 0.0 or var <= 1e-15:
+        return mu
+    spread = mu * (1.0 - mu)
+    if var >= spread:
+        raise GradingError(f"{where}: COV too large for a monotone curve (the ratio to the next "
+                           f"coarser sieve needs a variance {var:.3g}, at most {spread:.3g} is "
+                           f"possible); lower the COV or its scale")
+    nu = spread / var - 1.0
+    a, b = mu * nu, (1.0 - mu) * nu
+    if min(a, b) >= 1.0:
+        return float(rng.beta(a, b))
+    # zero-inflated at the near bound: the gap g (1 - V, or V) is 0 with probability pi and
+    # Beta(2, beta) otherwise, with E[g] and E[g^2] those of the target
+    near_one = b < a
+    g_mean = 1.0 - mu if near_one else mu
+    ratio = (var + g_mean**2) / g_mean  # E[g^2] / E[g], the same with or without the zeros
+    alpha = 2.0
+    beta = (alpha + 1.0) / ratio - alpha - 1.0
+    pi = 1.0 - g_mean * (alpha + beta) / alpha
+    g = 0.0 if rng.random() < pi else float(rng.beta(alpha, beta))
+    return 1.0 - g if near_one else g

@@ -1,0 +1,328 @@
+"""Reading cyclic runs and campaigns: one summary row per run, and each run's cycles table.
+
+A campaign folder holds ``campaign.toml``, ``runs/<run_id>/`` (cyclic run directories) and
+``summary.csv`` (one row per run, columns :data:`SUMMARY_COLUMNS`). :func:`summarize_run` is the
+single definition of a summary row: the campaign command writes ``summary.csv`` with it
+(:func:`write_summary`), and :func:`load_campaign` rebuilds the table with it when there is no
+``summary.csv``.
+
+Summary columns (units in the names): ``p0_kPa`` is the confining pressure the specimen was
+prepared at (the run's ``config.sample.pressure_kPa``, the campaign condition; the measured mean
+stress at the start of the test when the config lacks it), ``strain_amp_pct`` the axial strain
+amplitude, ``N_U`` the cycle of liquefaction (empty when ``censored``: the run reached its cycle
+cap ``max_cycles`` without liquefying, so N_U > cycles_run), grading statistics D10..D80 (mm), Cu
+and CC (percent by mass coarser than 0.2 mm) of the drawn specimen.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..config import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+SUMMARY_COLUMNS = [
+    "run_id", "status", "seed", "p0_kPa", "strain_amp_pct", "e0", "D10_mm", "D50_mm", "D60_mm",
+    "D80_mm", "Cu", "CC_pct", "N_U", "censored", "cycles_run", "max_cycles", "q_max_1_kPa", "wall_s",
+]
+CYCLE_COLUMNS = [
+    "cycle", "q_max_kPa", "q_min_kPa", "p_at_qmax_kPa", "p_at_qmin_kPa", "p_end_kPa", "r_u",
+    "r_u_max", "loop_area_kJ_m3", "secant_modulus_MPa", "asymmetry", "q_max_ratio", "delta_s",
+]
+# what the analyses need of a summary table (a CSV of measurements may hold only these)
+REQUIRED_COLUMNS = ["p0_kPa", "strain_amp_pct", "N_U"]
+_GRADING = ("D10_mm", "D50_mm", "D60_mm", "D80_mm", "Cu", "CC_pct")
+_RUN_KEYS = ("strain_pct", "p0_kPa", "N_U", "censored", "cycles_run", "max_cycles")
+
+
+class DataError(ConfigError):
+    """Bad input data: the message names the file, the field and what is allowed."""
+
+
+# --- one run ---------------------------------------------------------------------------------
+
+def _read_toml(path: Path) -> dict:
+    try:
+        with Path(path).open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise DataError(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise DataError(f"{path}: not valid TOML ({exc})") from None
+
+
+def read_run(run_dir: str | Path) -> dict:
+    """The ``run.toml`` of a cyclic run directory (DataError if it is not one)."""
+    run_dir = Path(run_dir)
+    doc = _read_toml(run_dir / "run.toml")
+    if doc.get("kind") != "cyclic":
+        raise DataError(f"{run_dir / 'run.toml'}: kind = {doc.get('kind')!r}; expected a cyclic run "
+                        f"(kind = \"cyclic\")")
+    return doc
+
+
+def _num(value):
+    if value is None or isinstance(value, bool):
+        return None
+    if isinstance(value, (int, float)):
+        return value
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return None
+
+
+def summarize_run(run_dir: str | Path) -> dict:
+    """One ``summary.csv`` row (keys :data:`SUMMARY_COLUMNS`, in order) from a cyclic run directory.
+
+    A run that is not complete gets its status, seed and condition (from its config) and None
+    elsewhere. ``N_U`` is an int, or None when the run is censored or not complete.
+    """
+    run_dir = Path(run_dir)
+    doc = read_run(run_dir)
+    status = str(doc.get("status", "unknown"))
+    cfg = doc.get("config", {}) or {}
+    sample = cfg.get("sample", {}) or {}
+    cyc = cfg.get("cyclic", {}) or {}
+    s = doc.get("summary", {}) or {}
+    row = dict.fromkeys(SUMMARY_COLUMNS)
+    row["run_id"] = run_dir.name
+    row["status"] = status
+    row["seed"] = doc.get("seed", sample.get("seed"))
+    row["p0_kPa"] = _num(sample.get("pressure_kPa", s.get("p0_kPa")))
+    row["strain_amp_pct"] = _num(s.get("strain_pct", cyc.get("strain_pct")))
+    row["max_cycles"] = s.get("max_cycles", cyc.get("max_cycles"))
+    if status != "complete":
+        return row
+    where = run_dir / "run.toml"
+    missing = [k for k in _RUN_KEYS if k not in s]
+    if missing:
+        raise DataError(f"{where}: [summary] lacks {', '.join(missing)}")
+    censored = s["censored"]
+    if not isinstance(censored, bool):
+        raise DataError(f"{where}: summary.censored = {censored!r}; must be true or false")
+    n_u = s["N_U"]
+    if censored:
+        if n_u not in ("censored", None) and not isinstance(n_u, int):
+            raise DataError(f"{where}: summary.N_U = {n_u!r}; must be an integer or \"censored\"")
+        n_u = None
+    elif isinstance(n_u, bool) or not isinstance(n_u, int) or n_u < 1:
+        raise DataError(f"{where}: summary.N_U = {n_u!r} with censored = false; must be an integer >= 1")
+    row["N_U"] = n_u
+    row["censored"] = censored
+    row["e0"] = _num(s.get("e0"))
+    for k in _GRADING:
+        row[k] = _num(s.get(k))
+    row["cycles_run"] = s["cycles_run"]
+    row["q_max_1_kPa"] = _num(s.get("q_max_1_kPa"))
+    row["wall_s"] = _num(s.get("wall_s"))
+    if row["p0_kPa"] is None:
+        row["p0_kPa"] = _num(s["p0_kPa"])
+    return row
+
+
+def write_summary(path: str | Path, rows: list[dict]) -> None:
+    """Write ``summary.csv`` atomically from :func:`summarize_run` rows (N_U empty when censored)."""
+    from ..store import write_csv
+
+    table = pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
+    table["N_U"] = pd.array([None if v is None or (isinstance(v, float) and math.isnan(v)) else int(v)
+                             for v in table["N_U"]], dtype="Int64")
+    write_csv(Path(path), table)
+
+
+def read_cycles(run_dir: str | Path) -> pd.DataFrame:
+    """The ``cycles.csv`` of a run directory (DataError if missing or without cycle and delta_s)."""
+    path = Path(run_dir) / "cycles.csv"
+    try:
+        table = pd.read_csv(path)
+    except FileNotFoundError:
+        raise DataError(f"{path}: no such file") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise DataError(f"{path}: not a readable CSV ({exc})") from None
+    missing = [c for c in ("cycle", "delta_s") if c not in table.columns]
+    if missing:
+        raise DataError(f"{path}: missing column(s) {', '.join(missing)}; a cycles table has "
+                        f"{', '.join(CYCLE_COLUMNS)}")
+    for c in ("cycle", "delta_s"):
+        if not pd.api.types.is_numeric_dtype(table[c]):
+            raise DataError(f"{path}: column {c} must be numeric")
+    return table
+
+
+def reference_kind(run_dir: str | Path) -> str | None:
+    """What delta_s is relative to: "first cycle" or "monotonic backbone" (None if unsaid)."""
+    return (read_run(run_dir).get("reference", {}) or {}).get("kind")
+
+
+# --- campaigns ---------------------------------------------------------------------------------
+
+def _as_bool(value, where: str) -> bool:
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, float, np.integer, np.floating)) and not pd.isna(value) and value in (0, 1):
+        return bool(value)
+    text = str(value).strip().lower()
+    if text in ("true", "1", "yes"):
+        return True
+    if text in ("false", "0", "no", "", "nan", "none", "<na>"):
+        return False
+    raise DataError(f"{where}: censored = {value!r}; allowed true or false")
+
+
+def _normalise(table: pd.DataFrame, source: str) -> pd.DataFrame:
+    """Types of a summary table: numbers as floats, censored as bool, N_U NaN when censored."""
+    missing = [c for c in REQUIRED_COLUMNS if c not in table.columns]
+    if missing:
+        raise DataError(f"{source}: missing column(s) {', '.join(missing)}; a summary table has "
+                        f"{', '.join(SUMMARY_COLUMNS)}")
+    t = table.copy()
+    if "run_id" not in t.columns:
+        t.insert(0, "run_id", [f"row{k + 1}" for k in range(len(t))])
+    t["run_id"] = t["run_id"].astype(str)
+    if "status" not in t.columns:
+        t["status"] = "complete"
+    t["status"] = t["status"].fillna("unknown").astype(str)
+    for c in SUMMARY_COLUMNS:
+        if c not in t.columns:
+            t[c] = np.nan
+    for c in ("p0_kPa", "strain_amp_pct", "e0", *_GRADING, "cycles_run", "max_cycles",
+              "q_max_1_kPa", "wall_s", "N_U"):
+        values = pd.to_numeric(t[c], errors="coerce")
+        bad = values.isna() & t[c].notna() & (t[c].astype(str).str.strip() != "")
+        if c == "N_U":
+            bad &= t[c].astype(str).str.strip().str.lower() != "censored"
+        if bad.any():
+            k = int(np.nonzero(bad.to_numpy())[0][0])
+            raise DataError(f"{source}: run {t['run_id'].iloc[k]}: {c} = {t[c].iloc[k]!r}; must be a number")
+        t[c] = values.astype(float)
+    t["censored"] = [_as_bool(v, f"{source}: run {rid}") for v, rid in zip(t["censored"], t["run_id"], strict=True)]
+    done = t["status"] == "complete"
+    t.loc[t["censored"], "N_U"] = np.nan
+    lacking = done & ~t["censored"] & t["N_U"].isna()
+    if lacking.any():
+        rid = t.loc[lacking, "run_id"].iloc[0]
+        raise DataError(f"{source}: run {rid}: N_U is empty but censored is false; give N_U (>= 1) or "
+                        f"censored = true")
+    bad_nu = done & (t["N_U"] < 1)
+    if bad_nu.any():
+        rid = t.loc[bad_nu, "run_id"].iloc[0]
+        raise DataError(f"{source}: run {rid}: N_U must be >= 1")
+    for c in ("p0_kPa", "strain_amp_pct"):
+        bad = done & ~(t[c] > 0)
+        if bad.any():
+            rid = t.loc[bad, "run_id"].iloc[0]
+            raise DataError(f"{source}: run {rid}: {c} = {t.loc[bad, c].iloc[0]!r}; must be > 0")
+    front = [c for c in SUMMARY_COLUMNS if c in t.columns]
+    return t[front + [c for c in t.columns if c not in front]]
+
+
+def load_campaign(path: str | Path) -> pd.DataFrame:
+    """The summary table of a campaign folder, a single cyclic run directory, or a summary CSV.
+
+    A campaign folder: its ``summary.csv`` if present, else one :func:`summarize_run` row per
+    ``runs/*/run.toml``. A column ``run_dir`` gives each run's directory (None when there is none,
+    e.g. for a CSV of measurements); ``table.attrs["source"]`` the path read.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise DataError(f"{p}: no such file or directory")
+    if p.is_file():
+        if p.suffix.lower() != ".csv":
+            raise DataError(f"{p}: expected a campaign folder, a cyclic run directory or a summary CSV")
+        table = _read_summary_csv(p)
+        table["run_dir"] = None
+    elif (p / "run.toml").exists():
+        table = _normalise(pd.DataFrame([summarize_run(p)]), str(p / "run.toml"))
+        table["run_dir"] = str(p)
+    elif (p / "summary.csv").exists():
+        table = _read_summary_csv(p / "summary.csv")
+        table["run_dir"] = [str(p / "runs" / rid) if (p / "runs" / rid / "run.toml").exists() else None
+                            for rid in table["run_id"]]
+    else:
+        runs = sorted((p / "runs").glob("*/run.toml")) if (p / "runs").is_dir() else []
+        if not runs:
+            raise DataError(f"{p}: not a cyclic run directory or campaign folder (no run.toml, summary.csv "
+                            f"or runs/*/run.toml)")
+        table = _normalise(pd.DataFrame([summarize_run(r.parent) for r in runs]), str(p / "runs"))
+        table["run_dir"] = [str(r.parent) for r in runs]
+    if table.empty:
+        raise DataError(f"{p}: holds no runs")
+    table.attrs["source"] = str(p)
+    return table
+
+
+def _read_summary_csv(path: Path) -> pd.DataFrame:
+    try:
+        table = pd.read_csv(path, comment="#", dtype={"run_id": str})
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise DataError(f"{path}: not a readable CSV ({exc})") from None
+    return _normalise(table, str(path))
+
+
+def figures_home(path: str | Path) -> Path:
+    """The default figure folder of a data path: ``figures/`` inside a campaign folder or run
+    directory, next to a CSV file."""
+    p = Path(path)
+    return (p.parent if p.is_file() else p) / "figures"
+
+
+def cycles_of(table: pd.DataFrame, run_id: str) -> pd.DataFrame | None:
+    """The cycles table of one run of a :func:`load_campaign` table (None without a run directory)."""
+    row = table.loc[table["run_id"] == run_id]
+    if row.empty:
+        raise KeyError(run_id)
+    run_dir = row["run_dir"].iloc[0]
+    if run_dir is None or not (Path(run_dir) / "cycles.csv").exists():
+        return None
+    return read_cycles(run_dir)
+
+
+def complete(table: pd.DataFrame) -> pd.DataFrame:
+    """The runs that finished (status complete)."""
+    return table.loc[table["status"] == "complete"]
+
+
+def conditions(table: pd.DataFrame) -> list[tuple[float, float]]:
+    """The (p0_kPa, strain_amp_pct) conditions of the complete runs, sorted."""
+    t = complete(table)
+    return sorted({(float(p), float(e)) for p, e in zip(t["p0_kPa"], t["strain_amp_pct"], strict=True)})
+
+
+# --- the paper's tables, shipped as package data -----------------------------------------------
+
+def _package_csv(name: str) -> pd.DataFrame:
+    with resources.as_file(resources.files("liqdem") / "data" / name) as path:
+        return pd.read_csv(path, comment="#")
+
+
+def paper_nu_statistics() -> pd.DataFrame:
+    """Paper Tables 3–4: N_U mean and COV of the DEM Monte Carlo per condition, and the experiments'
+    N_U (LEAP at 100 kPa, Vasko 2015 at 200 kPa)."""
+    return _package_csv("paper_nu_statistics.csv")
+
+
+def paper_theta_statistics() -> pd.DataFrame:
+    """Paper Tables 5–6: mean and COV of theta per condition."""
+    return _package_csv("paper_theta_statistics.csv")
+
+
+def paper_regression(corrected: bool = True) -> pd.DataFrame:
+    """Paper Table 7 (ln N_U = a ln eps + b CC + c D80 + d); ``corrected``: the 200 kPa
+    three-variable c as -29.24 (printed +29.24, a lost minus sign: with +29.24 the model predicts
+    ln N_U about 16 higher than the others at the mean grading)."""
+    t = _package_csv("paper_regression.csv")
+    if corrected:
+        sel = (t["model"] == "eps-cc-d80") & (t["p0_kPa"] == 200)
+        t.loc[sel, "c"] = -t.loc[sel, "c"].abs()
+    return t

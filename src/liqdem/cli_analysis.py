@@ -1,0 +1,279 @@
+"""``liqdem fit-theta``, ``liqdem regress``, ``liqdem export-params``: thin click commands over
+:mod:`liqdem.analysis`.
+
+Each reads a campaign folder (``summary.csv``, ``runs/<id>/``), a single cyclic run directory or a
+summary CSV. Tables go to stdout (``--format table|csv|json``; csv and json carry every column,
+the table a readable subset), notes to stderr. Figures (PNG and PDF) go to ``figures/`` inside
+the campaign folder or run directory (next to a CSV file) unless ``--figures DIR`` says where or
+``--no-figures``. Bad input: one line ``error: ...`` on stderr, exit 2, nothing written.
+Heavy imports (pandas, statsmodels, matplotlib) happen inside the commands; numba never.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import click
+
+FORMATS = click.Choice(["table", "csv", "json"])
+MODEL_NAMES = ("eps", "eps-cc", "eps-d80", "eps-cc-d80")  # liqdem.analysis.regression.MODELS
+CENSORED = ("exclude", "tobit")
+
+
+def _bad(message: str):
+    from .cli import BadInput
+
+    return BadInput(message)
+
+
+def _guard(fn, *args, **kwargs):
+    """Run a library call, mapping bad input (ConfigError, DataError) to exit 2."""
+    from .config import ConfigError
+
+    try:
+        return fn(*args, **kwargs)
+    except ConfigError as exc:
+        raise _bad(str(exc)) from None
+
+
+def _check_data_path(path: str) -> None:
+    p = Path(path)
+    if not p.exists():
+        raise _bad(f"DIR {path}: no such file or directory; give a campaign folder, a cyclic run directory "
+                   f"or a summary CSV")
+
+
+def _figure_dir(path: str, figures: str | None, no_figures: bool) -> Path | None:
+    from .analysis.data import figures_home
+
+    if no_figures:
+        return None
+    out = Path(figures) if figures else figures_home(path)
+    if out.exists() and not out.is_dir():
+        raise _bad(f"--figures {out}: exists and is not a directory")
+    return out
+
+
+def _check_models(models) -> list[str] | None:
+    for m in models:
+        if m not in MODEL_NAMES:
+            raise _bad(f"--model {m}: unknown model; allowed {', '.join(MODEL_NAMES)}")
+    return list(dict.fromkeys(models)) or None
+
+
+def _check_censored(censored: str) -> str:
+    if censored not in CENSORED:
+        raise _bad(f"--censored {censored}: allowed {', '.join(CENSORED)}")
+    return censored
+
+
+def _plain(v):
+    """Python scalars for the emitters; NaN and NA as None (JSON null, empty CSV cell)."""
+    if hasattr(v, "item") and not isinstance(v, (list, dict, str)):
+        v = v.item()
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return None
+    return v
+
+
+def _records(df) -> list[dict]:
+    return [{k: _plain(v) for k, v in r.items()} for r in df.to_dict("records")]
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def _emit(rows: list[dict], fmt: str, title: str) -> None:
+    """csv and json through the shared emitter; tables with compact numbers and, when stdout is not
+    a terminal, wide enough not to wrap."""
+    if fmt != "table" or len(rows) == 1:
+        from .cli import emit
+
+        if fmt == "table":
+            rows = [{k: ("" if v is None else v) for k, v in r.items()} for r in rows]
+        emit(rows, fmt, title=title)
+        return
+    import sys
+
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=title)
+    keys = list(rows[0]) if rows else []
+    for k in keys:
+        table.add_column(k, justify="left" if rows and isinstance(rows[0][k], str) else "right")
+    for r in rows:
+        table.add_row(*[_cell(r[k]) for k in keys])
+    Console(width=None if sys.stdout.isatty() else 240).print(table)
+
+
+def _note(text: str) -> None:
+    click.echo(f"note: {text}", err=True)
+
+
+def _pm(v, se) -> str:
+    if v is None:
+        return ""
+    return f"{v:.3g}±{se:.2g}" if se is not None else f"{v:.3g}"
+
+
+def _figures_note(paths) -> None:
+    if paths:
+        click.echo(f"figures: {len(paths)} files in {Path(paths[0]).parent}", err=True)
+
+
+@click.command("fit-theta")
+@click.argument("path", metavar="DIR")
+@click.option("--per-run", is_flag=True, help="one row per run (theta, its standard error, status), not per condition")
+@click.option("--min-cycles", type=int, default=2, show_default=True,
+              help="fit only runs with N_U >= this (others are reported as 'too few cycles')")
+@click.option("--delta-f", type=float, default=0.1, show_default=True, help="liquefaction onset delta_f of eq. 4")
+@click.option("--figures", type=click.Path(), help="folder for the figures [DIR/figures]")
+@click.option("--no-figures", is_flag=True, help="write no figures")
+@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
+def fit_theta_cmd(path, per_run, min_cycles, delta_f, figures, no_figures, fmt):
+    """theta of the degradation law (paper eq. 4) per run, and its mean and COV per condition
+    (paper Tables 5-6).
+
+    delta_s = 1 + (delta_f - 1) [1 - (1 - D)^theta]^(1/theta), D = N_c / N_U, fitted to each run's
+    delta_s (cycles.csv) by bounded least squares, with its standard error. Censored runs (no N_U)
+    and runs with too few cycles are counted and listed (--per-run), not dropped silently.
+    Figures: mean degradation curves with the law (Fig. 7), every run with its fitted law (Fig. 8).
+    """
+    _check_data_path(path)
+    if min_cycles < 2:
+        raise _bad(f"--min-cycles {min_cycles}: must be >= 2 (a cycle before N_U and N_U itself)")
+    if not 0 <= delta_f < 1:
+        raise _bad(f"--delta-f {delta_f:g}: allowed >= 0 and < 1")
+    out = _figure_dir(path, figures, no_figures)
+    from .analysis import fit_theta_campaign
+
+    rep = _guard(fit_theta_campaign, path, delta_f=delta_f, min_cycles=min_cycles, figures=out)
+    runs = rep.runs
+    skipped = runs.loc[~runs["status"].isin(["fitted", "at bound"])]
+    if len(skipped):
+        parts = ", ".join(f"{n} {s}" for s, n in skipped["status"].value_counts().items())
+        _note(f"{len(skipped)} of {len(runs)} runs not fitted ({parts})" +
+              ("" if per_run else "; --per-run lists them"))
+    bound = int((runs["status"] == "at bound").sum())
+    if bound:
+        _note(f"{bound} runs with theta at a bound of the fit (0.05 or 10), kept in the statistics")
+    first = int(((runs["reference"] == "first cycle") & runs["status"].isin(["fitted", "at bound"])).sum())
+    if first:
+        _note(f"{first} runs give delta_s relative to their first cycle (delta_s(1) = 1); the paper's reference "
+              f"is the monotonic backbone (liqdem cyclic --reference)")
+    _figures_note(rep.figures)
+    if per_run:
+        _emit(_records(runs), fmt, "theta per run")
+        return
+    rows = _records(rep.conditions)
+    if fmt == "table":
+        rows = [{"p0 kPa": r["p0_kPa"], "eps %": r["strain_amp_pct"], "runs": r["runs"], "fitted": r["fitted"],
+                 "censored": r["censored"], "too few": r["too_few_cycles"], "other": r["other"],
+                 "N_U mean": r["N_U_mean"], "theta mean": r["theta_mean"], "sd": r["theta_sd"],
+                 "COV": r["theta_cov"], "se of mean": r["theta_mean_se"]} for r in rows]
+    _emit(rows, fmt, "theta per condition (Tables 5-6)")
+
+
+@click.command("regress")
+@click.argument("path", metavar="DIR")
+@click.option("--model", "models", multiple=True, metavar="MODEL",
+              help=f"one of {', '.join(MODEL_NAMES)}; repeat for several [all four]")
+@click.option("--censored", default="exclude", show_default=True, metavar="exclude|tobit",
+              help="censored runs: left out and counted (OLS), or in a censored-data likelihood (Tobit)")
+@click.option("--figures", type=click.Path(), help="folder for the figures [DIR/figures]")
+@click.option("--no-figures", is_flag=True, help="write no figures")
+@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
+def regress_cmd(path, models, censored, figures, no_figures, fmt):
+    """Wöhler regression ln N_U = a ln eps + b CC + c D80 + d (paper eq. 6, Table 7).
+
+    eps in %, CC in % (by mass coarser than 0.2 mm), D80 in mm. Each model is fitted per
+    confining pressure and, with several pressures, pooled, and pooled with the pressure term
+    e ln(p0 / 100 kPa). Coefficients with standard errors, R2, AIC and BIC (statsmodels OLS).
+    Censored runs are left out and counted (n_censored), or with --censored tobit fitted by a
+    censored-data likelihood (N_U > cycles_run). Figures: eps - N_U with the regression lines and
+    the paper's measurements (Figs. 3, 6), predicted against observed N_U.
+    """
+    _check_data_path(path)
+    models = _check_models(models)
+    censored = _check_censored(censored)
+    out = _figure_dir(path, figures, no_figures)
+    from .analysis import regress_campaign
+
+    rep = _guard(regress_campaign, path, models=models, censored=censored, figures=out)
+    c = rep.counts
+    if c["censored"]:
+        if censored == "exclude":
+            _note(f"{c['censored']} censored runs (no liquefaction by the cycle cap) left out of the OLS fits, "
+                  f"counted in n_censored; --censored tobit fits them by a censored likelihood")
+        else:
+            _note(f"{c['censored']} censored runs enter the Tobit fits as N_U > cycles_run")
+    if c["not_complete"]:
+        _note(f"{c['not_complete']} runs not complete, left out")
+    bad = [f for f in rep.fits if f.status != "fitted"]
+    for f in bad:
+        _note(f"{f.model} {f.group}{' + ln p0' if f.pressure_term else ''}: {f.status}")
+    _figures_note(rep.figures)
+    rows = _records(rep.coefficients)
+    if fmt == "table":
+        rows = [{"model": r["model"], "group": r["group"] + (" + ln p0" if r["pressure_term"] else ""),
+                 "n": r["n"], "cens.": r["n_censored"],
+                 **{L: _pm(r[L], r[f"{L}_se"]) for L in "abcde"},
+                 "R2": r["R2"], "AIC": r["AIC"], "BIC": r["BIC"]} for r in rows]
+        empty = [k for k in "abcde" if all(r[k] == "" for r in rows)]  # e.g. e with one pressure
+        rows = [{k: v for k, v in r.items() if k not in empty} for r in rows]
+    _emit(rows, fmt, f"Wöhler regressions ({'OLS' if censored == 'exclude' else 'Tobit'})")
+
+
+@click.command("export-params")
+@click.argument("path", metavar="DIR")
+@click.option("-o", "--output", required=True, type=click.Path(), help="parameter file to write: .toml or .json")
+@click.option("--model", "models", multiple=True, metavar="MODEL",
+              help=f"Wöhler models to export: {', '.join(MODEL_NAMES)} [all four]")
+@click.option("--censored", default="exclude", show_default=True, metavar="exclude|tobit",
+              help="how the Wöhler fits treat censored runs (as in regress)")
+@click.option("--draw", type=int, default=0, show_default=True,
+              help="also draw this many random parameter sets from the fitted distributions")
+@click.option("--seed", type=int, default=0, show_default=True, help="seed of the draws")
+@click.option("--min-cycles", type=int, default=2, show_default=True, help="as in fit-theta")
+@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
+def export_params_cmd(path, output, models, censored, draw, seed, min_cycles, fmt):
+    """Write the fitted theta statistics and Wöhler coefficients for macro models (TOML or JSON).
+
+    [[theta]]: per condition the mean, sd and COV of theta and the lognormal (mu_ln, sigma_ln)
+    with that mean and COV. [[wohler]]: per model and group the coefficients a..e, their standard
+    errors and covariance, sigma (residual sd of ln N_U), R2, AIC, BIC. --draw N adds N parameter
+    sets: theta from its lognormal, the Wöhler coefficients from the multivariate normal of their
+    covariance (estimation uncertainty).
+    """
+    _check_data_path(path)
+    models = _check_models(models)
+    censored = _check_censored(censored)
+    if draw < 0:
+        raise _bad(f"--draw {draw}: must be >= 0")
+    if seed < 0:
+        raise _bad(f"--seed {seed}: must be >= 0")
+    if min_cycles < 2:
+        raise _bad(f"--min-cycles {min_cycles}: must be >= 2")
+    from .analysis import export_params
+
+    doc = _guard(export_params, path, output, models=models, censored=censored, draw=draw, seed=seed,
+                 min_cycles=min_cycles)
+    click.echo(f"wrote {output}", err=True)
+    _emit([{"file": str(output), "theta_conditions": len(doc.get("theta", [])),
+            "wohler_fits": len(doc.get("wohler", [])), "draws": draw}], fmt, "parameters exported")
+
+
+COMMANDS = (fit_theta_cmd, regress_cmd, export_params_cmd)
+
+
+def register(group: click.Group) -> None:
+    """Add the analysis commands to the ``liqdem`` group."""
+    for cmd in COMMANDS:
+        group.add_command(cmd)

@@ -1,0 +1,238 @@
+"""Figures of the analyses (matplotlib, Agg canvas, no pyplot state), each written as PNG and PDF.
+
+Import this module only where a figure is drawn: matplotlib costs a noticeable start-up time.
+
+- ``fig7_degradation_mean_p<p0>kPa``: the mean strength degradation index against the cycle number for
+  each strain amplitude (the runs' curves averaged at equal D = N_c / N_U and drawn against
+  N_c = D x mean N_U), with the law (eq. 4) at the condition's mean theta and mean N_U (paper,
+  Fig. 7);
+- ``fig8_degradation_runs_p<p0>kPa``: one panel per amplitude: every run's delta_s (grey), its fitted law
+  (dashed), the law at the mean theta and N_U (thick) (paper, Fig. 8);
+- ``fig3_6_wohler_fits``: axial strain amplitude against N_U on log axes, one panel per pressure: every run,
+  censored runs at their cycle cap (open triangles), condition means, the fitted regression
+  lines, the paper's DEM means (Tables 3–4) and the experiments (LEAP at 100 kPa, Vasko 2015 at
+  200 kPa) (paper, Figs. 3 and 6);
+- ``predicted_observed``: N_U predicted by each per-pressure model against the observed one.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+FORMATS = ("png", "pdf")
+
+
+def _figure(w: float = 6.4, h: float = 4.8):
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(w, h), layout="constrained")
+
+
+def save(fig, out_dir: str | Path, stem: str, formats=FORMATS) -> list[Path]:
+    """Write ``fig`` as ``out_dir/stem.<fmt>`` for each format, each file atomically."""
+    from .store import write_atomic
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for fmt in formats:
+        buf = io.BytesIO()
+        fig.savefig(buf, format=fmt, dpi=150)
+        p = out / f"{stem}.{fmt}"
+        write_atomic(p, buf.getvalue())
+        paths.append(p)
+    return paths
+
+
+def _colours(n: int):
+    import matplotlib
+
+    cmap = matplotlib.colormaps["viridis"]
+    return [cmap(x) for x in np.linspace(0.0, 0.85, max(n, 1))]
+
+
+def _log_axes(ax, x: bool = True, y: bool = True, yticks=None) -> None:
+    """Log axes with plain numbers at 1, 2, 5 x 10^k (and at ``yticks`` if given), no minor labels."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, LogLocator, NullFormatter
+
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
+    for on, axis in ((x, ax.xaxis), (y, ax.yaxis)):
+        if not on:
+            continue
+        axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        axis.set_major_formatter(plain)
+        axis.set_minor_formatter(NullFormatter())
+    if y and yticks is not None:
+        ax.yaxis.set_major_locator(FixedLocator(sorted(set(yticks))))
+
+
+def _label_p(p0: float) -> str:
+    return f"p{p0:g}kPa"
+
+
+def degradation_figures(table: pd.DataFrame, run_fits: pd.DataFrame, out_dir: str | Path,
+                        delta_f: float = 0.1, formats=FORMATS) -> list[Path]:
+    """Figs. 7 and 8 for every pressure of a campaign (runs with a cycles table only)."""
+    from .analysis.data import read_cycles
+    from .analysis.degradation import delta_s
+
+    fits = run_fits.merge(table[["run_id", "run_dir"]], on="run_id", how="left")
+    ok = fits.loc[fits["status"].isin(["fitted", "at bound"])]
+    paths: list[Path] = []
+    for p0 in sorted(ok["p0_kPa"].unique()):
+        at_p = ok.loc[ok["p0_kPa"] == p0]
+        strains = sorted(at_p["strain_amp_pct"].unique())
+        colours = _colours(len(strains))
+        curves = {rid: read_cycles(d) for rid, d in zip(at_p["run_id"], at_p["run_dir"], strict=True)}
+        # Fig. 7: mean curves
+        fig = _figure()
+        ax = fig.add_subplot()
+        for eps, col in zip(strains, colours, strict=True):
+            g = at_p.loc[at_p["strain_amp_pct"] == eps]
+            # the mean curve in D = N_c / N_U (each run interpolated, with delta_s = 1 at D = 0),
+            # drawn against N_c = D x mean N_U, so that it ends at delta_f at the mean N_U
+            grid = np.linspace(0.0, 1.0, 101)
+            ys = []
+            for r, nu_r in zip(g["run_id"], g["N_U"], strict=True):
+                c = curves[r].loc[curves[r]["cycle"] <= nu_r]
+                ys.append(np.interp(grid, np.r_[0.0, c["cycle"] / nu_r], np.r_[1.0, c["delta_s"]]))
+            nu_mean = float(g["N_U"].mean())
+            ax.plot(grid * nu_mean, np.mean(ys, axis=0), "-", lw=2.2, color=col,
+                    label=f"{eps:g} %: mean of {len(g)} runs")
+            th, nu = float(g["theta"].mean()), float(g["N_U"].mean())
+            n = np.linspace(0, nu, 200)
+            ax.plot(n, delta_s(n / nu, th, delta_f), "--", color=col, lw=1.2,
+                    label=f"eq. 4, theta = {th:.2f}, N_U = {nu:.1f}")
+        ax.axhline(delta_f, color="0.5", lw=0.8, ls=":")
+        ax.set_xlabel("number of cycles N_c")
+        ax.set_ylabel("strength degradation index delta_s")
+        ax.set_ylim(0, 1.1)
+        ax.set_xlim(left=0)
+        ax.set_title(f"Mean degradation curves, p0 = {p0:g} kPa")
+        ax.legend(fontsize=7)
+        paths += save(fig, out_dir, f"fig7_degradation_mean_{_label_p(p0)}", formats)
+        # Fig. 8: every run with its fitted law, one panel per amplitude
+        ncols = min(3, len(strains))
+        nrows = int(np.ceil(len(strains) / ncols))
+        fig = _figure(4.2 * ncols, 3.4 * nrows)
+        axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False).ravel())
+        for ax, eps in zip(axes, strains, strict=False):
+            g = at_p.loc[at_p["strain_amp_pct"] == eps]
+            for r, nu, th in zip(g["run_id"], g["N_U"], g["theta"], strict=True):
+                c = curves[r].loc[curves[r]["cycle"] <= nu]
+                ax.plot(c["cycle"], c["delta_s"], color="0.65", lw=0.8)
+                n = np.linspace(0, nu, 100)
+                ax.plot(n, delta_s(n / nu, th, delta_f), "k--", lw=0.6)
+            th, nu = float(g["theta"].mean()), float(g["N_U"].mean())
+            n = np.linspace(0, nu, 200)
+            ax.plot(n, delta_s(n / nu, th, delta_f), "k-", lw=2.5, label=f"mean: theta = {th:.2f}")
+            ax.set_title(f"eps_max = {eps:g} %, p0 = {p0:g} kPa ({len(g)} runs)", fontsize=9)
+            ax.set_xlabel("N_c")
+            ax.set_ylabel("delta_s")
+            ax.set_ylim(0, 1.1)
+            ax.set_xlim(left=0)
+            ax.legend(fontsize=7, loc="lower left")
+        for ax in axes[len(strains):]:
+            ax.set_visible(False)
+        paths += save(fig, out_dir, f"fig8_degradation_runs_{_label_p(p0)}", formats)
+    return paths
+
+
+def wohler_figure(table: pd.DataFrame, fits: list, out_dir: str | Path, measurements: pd.DataFrame | None = None,
+                  formats=FORMATS) -> list[Path]:
+    """eps - N_U on log axes per pressure, with the regression lines and the paper's data."""
+    done = table.loc[table["status"] == "complete"]
+    pressures = sorted({float(p) for p in done["p0_kPa"]})
+    if not pressures:
+        return []
+    fig = _figure(5.0 * len(pressures), 4.4)
+    axes = np.atleast_1d(fig.subplots(1, len(pressures), squeeze=False).ravel())
+    styles = {"eps": "-", "eps-cc": "-.", "eps-d80": "--", "eps-cc-d80": ":"}
+    for ax, p0 in zip(axes, pressures, strict=True):
+        g = done.loc[np.isclose(done["p0_kPa"], p0)]
+        liq = g.loc[~g["censored"].astype(bool)]
+        cens = g.loc[g["censored"].astype(bool)]
+        ax.plot(liq["N_U"], liq["strain_amp_pct"], "o", color="tab:blue", ms=3, alpha=0.35,
+                label="runs (DEM)")
+        if len(cens):
+            ax.plot(cens["cycles_run"], cens["strain_amp_pct"], ">", mfc="none", color="tab:blue", ms=5,
+                    label=f"censored ({len(cens)}): N_U > cap")
+        means = liq.groupby("strain_amp_pct")["N_U"].mean()
+        ax.plot(means.to_numpy(), means.index, "s-", color="navy", ms=5, label="mean of runs")
+        eps_lo, eps_hi = float(g["strain_amp_pct"].min()), float(g["strain_amp_pct"].max())
+        eps_line = np.geomspace(eps_lo / 1.15, eps_hi * 1.15, 50)
+        for f in fits:
+            if f.p0_kPa is None or not np.isclose(f.p0_kPa, p0) or f.status != "fitted":
+                continue
+            cc = float(liq["CC_pct"].mean()) if "CC_pct" in f.terms else None
+            d80 = float(liq["D80_mm"].mean()) if "D80_mm" in f.terms else None
+            nu = f.predict_n_u(eps_line, CC_pct=cc, D80_mm=d80)
+            lab = f"{f.model}: a = {f.params['a']:.2f}, R2 = {f.r2:.2f}" if np.isfinite(f.r2) else \
+                f"{f.model} ({f.method}): a = {f.params['a']:.2f}"
+            ax.plot(nu, eps_line, styles.get(f.model, "-"), color="k", lw=1.2, label=lab)
+        if measurements is not None:
+            m = measurements.loc[np.isclose(measurements["p0_kPa"], p0)]
+            if len(m):
+                ax.plot(m["NU_mean_dem"], m["strain_amp_pct"], "D", mfc="none", color="tab:green", ms=6,
+                        label="paper DEM mean (Tables 3-4)")
+                who = "LEAP (El Ghoraiby et al. 2020)" if np.isclose(p0, 100) else \
+                    "Vasko (2015)" if np.isclose(p0, 200) else "experiment"
+                ax.plot(m["NU_exp"], m["strain_amp_pct"], "o-", color="tab:red", label=f"experiment: {who}")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ticks = list(g["strain_amp_pct"])
+        if measurements is not None:
+            ticks += list(measurements.loc[np.isclose(measurements["p0_kPa"], p0), "strain_amp_pct"])
+        _log_axes(ax, yticks=ticks)
+        ax.set_xlabel("number of cycles to liquefaction N_U")
+        ax.set_ylabel("axial strain amplitude eps_max [%]")
+        ax.set_title(f"p0 = {p0:g} kPa")
+        ax.grid(True, which="both", lw=0.3, alpha=0.5)
+        ax.legend(fontsize=6.5)
+    return save(fig, out_dir, "fig3_6_wohler_fits", formats)
+
+
+def predicted_observed_figure(po: pd.DataFrame, out_dir: str | Path, formats=FORMATS) -> list[Path]:
+    """Predicted against observed N_U, one panel per model (per-pressure fits; pooled with ln p0)."""
+    if po.empty:
+        return []
+    models = list(dict.fromkeys(po["model"]))
+    fig = _figure(3.6 * len(models), 4.1)
+    axes = np.atleast_1d(fig.subplots(1, len(models), squeeze=False).ravel())
+    lo = float(np.exp(min(po["ln_N_U"].min(), po["ln_N_U_pred"].min()))) / 1.3
+    hi = float(np.exp(max(po["ln_N_U"].max(), po["ln_N_U_pred"].max()))) * 1.3
+    for ax, m in zip(axes, models, strict=True):
+        sub = po.loc[(po["model"] == m) & ~po["pressure_term"].astype(bool)]
+        groups = list(dict.fromkeys(sub["group"]))
+        for grp, col in zip(groups, _colours(len(groups)), strict=True):
+            s = sub.loc[sub["group"] == grp]
+            r = s["ln_N_U"] - s["ln_N_U_pred"]
+            ax.plot(np.exp(s["ln_N_U"]), np.exp(s["ln_N_U_pred"]), "o", ms=3, alpha=0.6, color=col,
+                    label=f"{grp} (rms ln {np.sqrt(np.mean(r**2)):.2f})")
+        pooled = po.loc[(po["model"] == m) & po["pressure_term"].astype(bool)]
+        if len(pooled):
+            r = pooled["ln_N_U"] - pooled["ln_N_U_pred"]
+            ax.plot(np.exp(pooled["ln_N_U"]), np.exp(pooled["ln_N_U_pred"]), "x", ms=3, alpha=0.5,
+                    color="tab:red", label=f"pooled + ln p0 (rms ln {np.sqrt(np.mean(r**2)):.2f})")
+        x = np.array([lo, hi])
+        ax.plot(x, x, "k-", lw=0.8)
+        ax.plot(x, 2 * x, "k:", lw=0.6)
+        ax.plot(x, x / 2, "k:", lw=0.6)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(lo, hi)
+        _log_axes(ax)
+        ax.set_aspect("equal")
+        ax.set_xlabel("observed N_U")
+        ax.set_ylabel("predicted N_U")
+        ax.set_title(f"model {m}", fontsize=9)
+        ax.legend(fontsize=6)
+    return save(fig, out_dir, "predicted_observed", formats)
