@@ -27,6 +27,8 @@ import textwrap
 import time
 from pathlib import Path
 
+import pandas as pd
+
 HERE = Path(__file__).resolve().parent
 
 CHILD = textwrap.dedent("""
@@ -42,9 +44,11 @@ CHILD = textwrap.dedent("""
     a = 0.0022 * w
     ctrl = strain_control(amplitude=(-0.5 * a, -0.5 * a, a), omega=w)
     system.run(20, ctrl)                      # compile or load the kernels
-    t = time.perf_counter()
-    system.run(steps, ctrl)
-    wall = time.perf_counter() - t
+    wall = float("inf")
+    for _ in range(int(sys.argv[5])):         # best of a few: the machine may not be idle
+        t = time.perf_counter()
+        system.run(steps, ctrl)
+        wall = min(wall, time.perf_counter() - t)
     print(json.dumps({"n": system.n, "steps": steps, "wall_s": wall,
                       "pairs": system.pairs.count, "contacts": system.measure()["contacts"],
                       "rebuilds": system.pairs.builds,
@@ -65,16 +69,24 @@ TINY = textwrap.dedent("""
 
 
 def specimen(n: int) -> Path:
+    """A prepared N-particle specimen from the cache; seeds 1, 2, ... until one reaches e."""
     from liqdem import api
     from liqdem.config import load
+    from liqdem.protocols.prepare import PreparationError
 
-    cfg = load(None, {"sample.particles": n})
-    return api.cached_specimen(cfg, message=lambda m: print(f"# {m}", file=sys.stderr)).path
+    for seed in range(1, 6):
+        cfg = load(None, {"sample.particles": n, "sample.seed": seed})
+        try:
+            return api.cached_specimen(cfg, message=lambda m: print(f"# {m}", file=sys.stderr)).path
+        except PreparationError as exc:
+            print(f"# N = {n}, seed {seed}: {exc}", file=sys.stderr)
+    raise SystemExit(f"no {n}-particle specimen could be prepared")
 
 
-def child(path: Path, steps: int, mode: str, threads: int) -> dict:
+def child(path: Path, steps: int, mode: str, threads: int, repeat: int) -> dict:
     env = dict(os.environ, NUMBA_NUM_THREADS=str(max(threads, 1)))
-    out = subprocess.run([sys.executable, "-c", CHILD, str(path), str(steps), mode, str(threads)],
+    out = subprocess.run([sys.executable, "-c", CHILD, str(path), str(steps), mode, str(threads),
+                          str(repeat)],
                          capture_output=True, text=True, env=env, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -112,17 +124,21 @@ def main():
                     help="steps per measurement (default: 3e7 particle-steps / N, at least 1000)")
     ap.add_argument("--yade", action="store_true", help="also run YADE for the same steps")
     ap.add_argument("--yade-steps", type=int, default=None, help="steps of the YADE runs")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many timings per case")
+    ap.add_argument("--specimens", nargs="+", type=Path, default=None,
+                    help="prepared specimen run directories to use instead of --sizes")
     args = ap.parse_args()
 
     cold, warm = startup_times()
     print(f"compile (empty numba cache): {cold:.1f} s; second process, warm cache: {warm:.2f} s")
     rows = []
-    for n in args.sizes:
-        path = specimen(n)
+    paths = args.specimens or [specimen(n) for n in args.sizes]
+    for path in paths:
+        n = int(pd.read_csv(path / "particles.csv").shape[0])
         steps = args.steps or max(1000, int(3e7 / n))
         row = {"N": n}
         for mode, threads in (("serial", 1), ("parallel", 1), ("parallel", 2)):
-            r = child(path, steps, mode, threads)
+            r = child(path, steps, mode, threads, args.repeat)
             row[f"{mode}{threads}"] = r["n"] * r["steps"] / r["wall_s"]
             row.setdefault("peak_MiB", r["peak_MiB"])
             row.setdefault("pairs", r["pairs"])
