@@ -146,8 +146,7 @@ def liqdem_speed(specimen: Path, cfg, steps: int) -> dict:
     t = time.perf_counter()
     rows = system.run(steps, ctrl, sample_every=test.sample_every)
     wall = time.perf_counter() - t
-    obs = test.observe(rows)
-    obs["t_s"] -= test.t0  # time since the start of the test, as in YADE's table
+    obs = test.observe(rows)  # time since the start of the test, as in YADE's table
     return {"steps": steps, "wall_s": wall, "particles": system.n, "timeseries": obs}
 
 
@@ -207,8 +206,8 @@ def print_state(liq: dict, yade: dict) -> None:
 def with_initial(liq: pd.DataFrame, liq0: dict) -> pd.DataFrame:
     """liqdem's table with its state at the start of the test as the first row.
 
-    liqdem samples on its global step counter, so its first recorded state may come a few steps
-    after the start; YADE records the start itself.
+    liqdem's tables start with that state already; the row is taken from the exported state so
+    that both codes' first rows are the same instant.
     """
     start = pd.DataFrame({"t_s": [0.0], "eps_zz_pct": [0.0], "q_kPa": [liq0["q_kPa"]],
                           "p_kPa": [liq0["p_kPa"]]})
@@ -268,8 +267,7 @@ def do_cyclic(args, specimen, cfg, system, liq0, export, out):
           f"at most {cfg.cyclic.max_cycles} cycles)", file=sys.stderr, flush=True)
     run = api.cyclic(cfg, specimen, out / "liqdem_cyclic", force=True)
     summ = RunDir(run.path).read()["summary"]
-    liq_ts = pd.read_csv(run.path / "timeseries.csv")
-    liq_ts["t_s"] -= system.t  # liqdem's clock continues the specimen's: start the test at 0
+    liq_ts = pd.read_csv(run.path / "timeseries.csv")  # time from the start of the test
     liq_cy = pd.read_csv(run.path / "cycles.csv")
     print("# YADE cyclic test", file=sys.stderr, flush=True)
     ys = run_yade(args.yade, export, yade_params(args, cfg, "cyclic", system), out / "yade_cyclic",
@@ -310,8 +308,7 @@ def do_monotonic(args, specimen, cfg, system, liq0, export, out):
           file=sys.stderr, flush=True)
     run = api.monotonic(cfg, specimen, out / "liqdem_monotonic", force=True)
     summ = RunDir(run.path).read()["summary"]
-    liq_ts = pd.read_csv(run.path / "timeseries.csv")
-    liq_ts["t_s"] -= system.t
+    liq_ts = pd.read_csv(run.path / "timeseries.csv")  # time from the start of the test
     print("# YADE monotonic test", file=sys.stderr, flush=True)
     ys = run_yade(args.yade, export, yade_params(args, cfg, "monotonic", system),
                   out / "yade_monotonic", args.threads)
