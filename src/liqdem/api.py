@@ -13,6 +13,7 @@ import pandas as pd
 
 from . import __version__
 from .config import Config
+from .dem.engine import SimulationDiverged
 from .store import STATE_FILE, RunDir, save_state, write_csv
 
 
@@ -228,7 +229,11 @@ def _run_cyclic(run: RunDir, test, cfg: Config, q_ref, progress) -> RunDir:
             _checkpoint(run, test)
             run.update(cycles_done=len(test.cycles),
                        wall_s_before=wall_before + time.perf_counter() - t_wall)
-    except BaseException as exc:
+    except SimulationDiverged as exc:  # the run itself failed: resuming would fail again
+        run.update(status="failed", reason=f"diverged: {exc}",
+                   wall_s_before=wall_before + time.perf_counter() - t_wall)
+        raise
+    except BaseException as exc:  # killed or interrupted: resumable from the last checkpoint
         run.update(status="interrupted", reason=f"{type(exc).__name__}: {exc}",
                    wall_s_before=wall_before + time.perf_counter() - t_wall)
         raise
@@ -289,6 +294,9 @@ def monotonic(cfg: Config, specimen: str | Path, out: str | Path, force: bool = 
     t_wall = time.perf_counter()
     try:
         test.run(on_chunk=(lambda f: progress("monotonic", {"fraction": f})) if progress else None)
+    except SimulationDiverged as exc:
+        run.fail(f"diverged: {exc}")
+        raise
     except BaseException as exc:
         run.update(status="interrupted", reason=f"{type(exc).__name__}: {exc}")
         raise

@@ -65,6 +65,8 @@ def emit(rows: list[dict], fmt: str, title: str | None = None) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    # on a pipe or file rich would wrap to 80 columns: give it room instead
+    console = Console() if sys.stdout.isatty() else Console(width=200)
     table = Table(title=title)
     keys = list(rows[0]) if rows else []
     if len(rows) == 1:  # one record: a quantity / value column pair reads better
@@ -72,13 +74,13 @@ def emit(rows: list[dict], fmt: str, title: str | None = None) -> None:
         table.add_column("value", justify="right")
         for k in keys:
             table.add_row(k, _fmt(rows[0][k]))
-        Console().print(table)
+        console.print(table)
         return
     for k in keys:
         table.add_column(k)
     for row in rows:
         table.add_row(*[_fmt(row[k]) for k in keys])
-    Console().print(table)
+    console.print(table)
 
 
 def _fmt(v) -> str:

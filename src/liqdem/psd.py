@@ -8,6 +8,7 @@ Diameters are in mm here, as on a sieve report; the DEM gets radii in metres.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from importlib import resources
 
@@ -156,6 +157,7 @@ def read_grading(path, name: str | None = None) -> Grading:
                    name=name or str(path))
 
 
+@functools.lru_cache(maxsize=1)
 def ottawa_f65() -> Grading:
     """The mean grading of Ottawa F-65 sand (paper, Table 2), shipped with the package."""
     with resources.as_file(resources.files("liqdem") / "data" / "ottawa_f65.csv") as path:

@@ -31,6 +31,8 @@ else:  # pragma: no cover
 
 RUN_FILE = "run.toml"
 STATE_FILE = "state.npz"
+CHECKPOINT_FILE = "checkpoint.npz"
+TABLE_FILES = ("particles.csv", "cycles.csv", "timeseries.csv")
 
 
 def _plain(value: Any) -> Any:
@@ -130,9 +132,9 @@ class RunDir:
         if run.path.exists() and not run.exists() and any(run.path.iterdir()) and not force:
             raise ConfigError(f"-o {run.path}: directory is not empty; pass --force to use it")
         run.path.mkdir(parents=True, exist_ok=True)
-        for stale in (RUN_FILE, STATE_FILE):
-            if force and (run.path / stale).exists():
-                (run.path / stale).unlink()
+        if force:  # nothing of the replaced run may survive into the new one
+            for stale in (RUN_FILE, STATE_FILE, CHECKPOINT_FILE, *TABLE_FILES):
+                (run.path / stale).unlink(missing_ok=True)
         doc = {
             "kind": kind,
             "status": "running",
