@@ -268,6 +268,7 @@ def monotonic(specimen, strain, rate, drained, friction, output, config_file, se
 
 from .cli_analysis import register as _register_analysis; _register_analysis(main)  # noqa: E402, E702, I001
 from .cli_campaign import register as _register_campaign; _register_campaign(main)  # noqa: E402, E702, I001
+from .cli_compare import register as _register_compare; _register_compare(main)  # noqa: E402, E702, I001
 
 if __name__ == "__main__":  # pragma: no cover
     main()

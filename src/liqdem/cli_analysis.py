@@ -187,10 +187,13 @@ def fit_theta_cmd(path, per_run, min_cycles, delta_f, figures, no_figures, fmt):
               help=f"one of {', '.join(MODEL_NAMES)}; repeat for several [all four]")
 @click.option("--censored", default="exclude", show_default=True, metavar="exclude|tobit",
               help="censored runs: left out and counted (OLS), or in a censored-data likelihood (Tobit)")
+@click.option("--with", "with_effects", multiple=True, metavar="EFFECT",
+              help="re-fit each model with this effect of the registry added (repeat to add several in turn; "
+                   "liqdem effects lists them) and report the error and AIC/BIC before and after")
 @click.option("--figures", type=click.Path(), help="folder for the figures [DIR/figures]")
 @click.option("--no-figures", is_flag=True, help="write no figures")
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
-def regress_cmd(path, models, censored, figures, no_figures, fmt):
+def regress_cmd(path, models, censored, with_effects, figures, no_figures, fmt):
     """Wöhler regression ln N_U = a ln eps + b CC + c D80 + d (paper eq. 6, Table 7).
 
     eps in %, CC in % (by mass coarser than 0.2 mm), D80 in mm. Each model is fitted per
@@ -199,6 +202,11 @@ def regress_cmd(path, models, censored, figures, no_figures, fmt):
     Censored runs are left out and counted (n_censored), or with --censored tobit fitted by a
     censored-data likelihood (N_U > cycles_run). Figures: eps - N_U with the regression lines and
     the paper's measurements (Figs. 3, 6), predicted against observed N_U.
+
+    With --with EFFECT (e.g. pressure, d80, e0, theta-n; liqdem effects) each fit is repeated with the
+    effect's terms added and the table gives, per fit and step, the rms error, AIC, BIC and their change:
+    an effect pays for itself when BIC falls. An effect on theta (theta-n) regresses the runs' fitted
+    theta on it, per pressure and pooled.
     """
     _check_data_path(path)
     models = _check_models(models)
@@ -206,6 +214,19 @@ def regress_cmd(path, models, censored, figures, no_figures, fmt):
     out = _figure_dir(path, figures, no_figures)
     from .analysis import regress_campaign
 
+    if with_effects:
+        from .analysis import regress_with_effects
+
+        steps = _guard(regress_with_effects, path, list(with_effects), models=models, censored=censored)
+        rep = _guard(regress_campaign, path, models=models, censored=censored, figures=out)
+        _figures_note(rep.figures)
+        rows = _records(steps)
+        if fmt == "table":
+            rows = [{k: r[k] for k in ("model", "group", "step", "n", "rms", "AIC", "BIC", "dAIC", "dBIC", "added")}
+                    | {"p": r["p_value"], "verdict": r["verdict"]} for r in rows]
+        _emit(rows, fmt, f"Wöhler regressions with {', '.join(with_effects)} "
+                         f"({'OLS' if censored == 'exclude' else 'Tobit'})")
+        return
     rep = _guard(regress_campaign, path, models=models, censored=censored, figures=out)
     c = rep.counts
     if c["censored"]:

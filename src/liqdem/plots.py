@@ -236,3 +236,222 @@ def predicted_observed_figure(po: pd.DataFrame, out_dir: str | Path, formats=FOR
         ax.set_title(f"model {m}", fontsize=9)
         ax.legend(fontsize=6)
     return save(fig, out_dir, "predicted_observed", formats)
+
+
+# --- compare: measured against modelled, residuals against the conditions ----------------------------
+
+COMPARE_FORMATS = ("png",)
+_COND_LABEL = {"p0_kPa": "confining pressure p0 [kPa]", "strain_amp_pct": "strain amplitude eps [%]",
+               "e0": "void ratio e0", "D80_mm": "D80 [mm]", "CC_pct": "coarse content CC [%]", "Cu": "Cu = D60/D10"}
+
+
+def _pressure_colours(p0s):
+    ps = sorted({float(p) for p in p0s if np.isfinite(p)})
+    return dict(zip(ps, _colours(len(ps)), strict=False))
+
+
+def compare_figures(rep, out_dir: str | Path, suffix: str = "", formats=COMPARE_FORMATS) -> list[Path]:
+    """The figures of ``liqdem compare``: ``compare_measured_model``, ``compare_residuals`` and, where
+    the measurements have them, ``compare_degradation`` and ``compare_backbone``."""
+    paths = []
+    paths += _measured_model_figure(rep, out_dir, f"compare_measured_model{suffix}", formats)
+    paths += _residual_figure(rep, out_dir, f"compare_residuals{suffix}", formats)
+    if (rep.curves["observable"] == "delta_s").any() if len(rep.curves) else False:
+        paths += _degradation_compare_figure(rep, out_dir, f"compare_degradation{suffix}", formats)
+    if (rep.curves["observable"] == "q_backbone_kPa").any() if len(rep.curves) else False:
+        paths += _backbone_compare_figure(rep, out_dir, f"compare_backbone{suffix}", formats)
+    return paths
+
+
+def _measured_model_figure(rep, out_dir, stem, formats):
+    res = rep.residuals
+    model = rep.model
+    nu = res.loc[res["observable"] == "N_U"]
+    others = [o for o in dict.fromkeys(res["observable"]) if o != "N_U"]
+    panels = (2 if len(nu) else 0) + len(others)
+    if panels == 0:
+        return []
+    ncols = min(3, panels)
+    nrows = int(np.ceil(panels / ncols))
+    fig = _figure(4.4 * ncols, 3.9 * nrows)
+    axes = list(np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False).ravel()))
+    cols = _pressure_colours(res["p0_kPa"])
+    k = 0
+    if len(nu):
+        ax = axes[k]
+        k += 1
+        tests = rep.measurements.tests
+        for p0, col in cols.items():
+            g = nu.loc[np.isclose(nu["p0_kPa"], p0)]
+            if g.empty:
+                continue
+            ax.plot(g["measured"], g["strain_amp_pct"], "o", color=col, label=f"measured, {p0:g} kPa")
+            if model.has_wohler:
+                at = tests.loc[np.isclose(tests["p0_kPa"], p0)]
+                eps = np.geomspace(g["strain_amp_pct"].min() / 1.15, g["strain_amp_pct"].max() * 1.15, 60)
+                line = pd.DataFrame({"strain_amp_pct": eps, "p0_kPa": p0})
+                for c in ("e0", "D80_mm", "CC_pct", "Cu"):
+                    line[c] = float(at[c].mean()) if c in at and at[c].notna().any() else np.nan
+                ax.plot(np.exp(model.predict_ln_n_u(line)), eps, "-", color=col, lw=1.4,
+                        label=f"model at {p0:g} kPa")
+            else:
+                ax.plot(g["model"], g["strain_amp_pct"], "s", mfc="none", color=col, label=f"model, {p0:g} kPa")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        _log_axes(ax, yticks=list(nu["strain_amp_pct"]))
+        ax.set_xlabel("number of cycles to liquefaction N_U")
+        ax.set_ylabel("strain amplitude eps [%]")
+        ax.set_title("Wöhler curve: measured (points), model (lines)", fontsize=9)
+        ax.grid(True, which="both", lw=0.3, alpha=0.5)
+        ax.legend(fontsize=6.5)
+        ax = axes[k]
+        k += 1
+        lo = float(min(nu["measured"].min(), nu["model"].min())) / 1.4
+        hi = float(max(nu["measured"].max(), nu["model"].max())) * 1.4
+        for p0, col in cols.items():
+            g = nu.loc[np.isclose(nu["p0_kPa"], p0)]
+            if len(g):
+                ax.plot(g["measured"], g["model"], "o", color=col, ms=4, label=f"{p0:g} kPa")
+        x = np.array([lo, hi])
+        ax.plot(x, x, "k-", lw=0.8)
+        ax.plot(x, 2 * x, "k:", lw=0.6)
+        ax.plot(x, x / 2, "k:", lw=0.6)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(lo, hi)
+        _log_axes(ax)
+        ax.set_aspect("equal")
+        rms = float(np.sqrt(np.mean(nu["error"] ** 2)))
+        ax.set_xlabel("measured N_U")
+        ax.set_ylabel("model N_U")
+        ax.set_title(f"N_U (rms of ln N_U {rms:.2f}; dotted: factor 2)", fontsize=9)
+        ax.legend(fontsize=6.5)
+    from .analysis.compare import OBSERVABLES
+
+    for obs in others:
+        ax = axes[k]
+        k += 1
+        g = res.loc[res["observable"] == obs]
+        if obs == "theta":
+            for p0, col in cols.items():
+                s = g.loc[np.isclose(g["p0_kPa"], p0)]
+                ax.plot(s["N_U_measured"], s["measured"], "o", color=col, ms=4, label=f"measured, {p0:g} kPa")
+            order = np.argsort(g["N_U_measured"].to_numpy())
+            ax.plot(g["N_U_measured"].to_numpy()[order], g["model"].to_numpy()[order], "k-", lw=1.4, label="model")
+            ax.set_xscale("log")
+            _log_axes(ax, y=False)
+            ax.set_xlabel("measured N_U")
+            ax.set_ylabel("theta")
+            ax.set_title("degradation curve shape theta", fontsize=9)
+        else:
+            ax.plot(g["measured"], g["model"], "o", ms=4)
+            lo = float(min(g["measured"].min(), g["model"].min()))
+            hi = float(max(g["measured"].max(), g["model"].max()))
+            pad = 0.1 * (hi - lo or abs(hi) or 1.0)
+            ax.plot([lo - pad, hi + pad], [lo - pad, hi + pad], "k-", lw=0.8)
+            ax.set_xlabel(f"measured {obs}")
+            ax.set_ylabel(f"model {obs}")
+            ax.set_title(OBSERVABLES[obs][0], fontsize=9)
+        ax.grid(True, lw=0.3, alpha=0.5)
+        ax.legend(fontsize=6.5) if ax.get_legend_handles_labels()[0] else None
+    for ax in axes[k:]:
+        ax.set_visible(False)
+    fig.suptitle(f"measured against {rep.model.label}", fontsize=9)
+    return save(fig, out_dir, stem, formats)
+
+
+def _residual_figure(rep, out_dir, stem, formats):
+    res = rep.residuals
+    nu = res.loc[res["observable"] == "N_U"]
+    th = res.loc[res["observable"] == "theta"]
+    panels = []
+    for c in _COND_LABEL:
+        v = nu[c].to_numpy(float) if len(nu) else np.array([])
+        if v.size and np.all(np.isfinite(v)) and np.ptp(v) > 0:
+            panels.append(("N_U", c))
+    if len(th):
+        panels.append(("theta", "N_U_measured"))
+    if not panels:
+        return []
+    ncols = min(3, len(panels))
+    nrows = int(np.ceil(len(panels) / ncols))
+    fig = _figure(4.0 * ncols, 3.3 * nrows)
+    axes = list(np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False).ravel()))
+    cols = _pressure_colours(res["p0_kPa"])
+    for ax, (obs, c) in zip(axes, panels, strict=False):
+        g = nu if obs == "N_U" else th
+        for p0, col in cols.items():
+            s = g.loc[np.isclose(g["p0_kPa"], p0)]
+            if len(s):
+                ax.plot(s[c], s["error"], "o", ms=4, color=col, label=f"{p0:g} kPa")
+        ax.axhline(0.0, color="k", lw=0.8)
+        x = g[c].to_numpy(float)
+        e = g["error"].to_numpy(float)
+        logx = c in ("p0_kPa", "strain_amp_pct", "N_U_measured")
+        if len(x) >= 3 and np.ptp(x) > 0:
+            xx = np.log(x) if logx else x
+            b = np.polyfit(xx, e, 1)
+            grid = np.linspace(xx.min(), xx.max(), 20)
+            ax.plot(np.exp(grid) if logx else grid, np.polyval(b, grid), "--", color="0.4", lw=1.0,
+                    label="linear trend")
+        if logx:
+            ax.set_xscale("log")
+            _log_axes(ax, y=False)
+            levels = np.unique(x)
+            if c != "N_U_measured" and len(levels) <= 8:
+                from matplotlib.ticker import FixedLocator
+
+                ax.xaxis.set_major_locator(FixedLocator(levels))
+        ax.set_xlabel(_COND_LABEL.get(c, "measured N_U"))
+        ax.set_ylabel("ln(measured / model N_U)" if obs == "N_U" else "theta measured - model")
+        ax.grid(True, lw=0.3, alpha=0.5)
+        ax.legend(fontsize=6.5)
+    for ax in axes[len(panels):]:
+        ax.set_visible(False)
+    fig.suptitle(f"residuals of {rep.model.label} against the conditions", fontsize=9)
+    return save(fig, out_dir, stem, formats)
+
+
+def _degradation_compare_figure(rep, out_dir, stem, formats, most: int = 12):
+    cur = rep.curves.loc[rep.curves["observable"] == "delta_s"]
+    counts = cur.groupby("test_id").size()
+    ids = [i for i in dict.fromkeys(cur["test_id"]) if counts[i] >= 2]
+    if not ids:
+        return []
+    if len(ids) > most:  # spread over the range of N_U
+        nus = cur.groupby("test_id")["N_U_measured"].first().loc[ids].to_numpy()
+        order = np.argsort(nus)
+        ids = [ids[i] for i in order[np.linspace(0, len(ids) - 1, most).round().astype(int)]]
+    ncols = min(4, len(ids))
+    nrows = int(np.ceil(len(ids) / ncols))
+    fig = _figure(3.3 * ncols, 2.8 * nrows)
+    axes = list(np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False).ravel()))
+    for ax, tid in zip(axes, ids, strict=False):
+        g = cur.loc[cur["test_id"] == tid]
+        ax.plot(g["x"], g["measured"], "o", ms=3, color="tab:blue", label="measured")
+        ax.plot(g["x"], g["model"], "-", color="k", lw=1.2, label="model")
+        ax.set_ylim(0, 1.1)
+        ax.set_title(f"{tid}: N_U = {g['N_U_measured'].iloc[0]:g}", fontsize=8)
+        ax.set_xlabel("cycle N_c", fontsize=8)
+        ax.set_ylabel("q_max / q_max(1)", fontsize=8)
+        ax.grid(True, lw=0.3, alpha=0.5)
+    axes[0].legend(fontsize=6.5)
+    for ax in axes[len(ids):]:
+        ax.set_visible(False)
+    return save(fig, out_dir, stem, formats)
+
+
+def _backbone_compare_figure(rep, out_dir, stem, formats):
+    cur = rep.curves.loc[rep.curves["observable"] == "q_backbone_kPa"]
+    fig = _figure(5.0, 4.0)
+    ax = fig.add_subplot()
+    for tid, g in cur.groupby("test_id"):
+        ax.plot(g["x"], g["measured"], "o", ms=3, label=f"measured {tid}")
+    mb = rep.model.backbone
+    ax.plot(mb["eps_zz_pct"], mb["q_kPa"], "k-", lw=1.4, label=rep.model.label)
+    ax.set_xlabel("axial strain [%]")
+    ax.set_ylabel("q [kPa]")
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.legend(fontsize=7)
+    return save(fig, out_dir, stem, formats)

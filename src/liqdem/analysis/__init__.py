@@ -46,6 +46,7 @@ __all__ = [
     "miner_sum",
     "read_cycles",
     "regress_campaign",
+    "regress_with_effects",
     "summarize_run",
     "theta_statistics",
 ]
@@ -98,6 +99,105 @@ def regress_campaign(path, models=None, censored: str = "exclude",
         report.figures = wohler_figure(table, fits, figures, measurements=paper_nu_statistics())
         report.figures += predicted_observed_figure(reg.predicted_observed(table, fits), figures)
     return report
+
+
+def regress_with_effects(path, effects, models=None, censored: str = "exclude", delta_f: float = DELTA_F,
+                         min_cycles: int = 2) -> pd.DataFrame:
+    """``liqdem regress --with``: each Wöhler fit of :func:`regress_campaign` re-fitted with the effects of
+    the registry (:mod:`liqdem.effects`) added in turn, and for an effect on theta (theta-n) the runs'
+    fitted theta regressed on it per pressure and pooled. One row per fit and step: n, rms (of ln N_U
+    over the liquefied runs, or of theta), AIC, BIC, their change from the step before, the added
+    parameters with standard errors, the p-value of the step (F-test; likelihood ratio for Tobit) and
+    whether BIC falls (the effect pays for itself)."""
+    import math
+
+    import numpy as np
+
+    from .. import effects as fx
+    from . import regression as reg
+
+    effs = [fx.get(e, "--with") for e in effects]
+    for e in effs:
+        if e.level != "regression":
+            raise DataError(f"--with {e.name}: a {e.level}-level effect; regress fits the fatigue model")
+    if len({e.name for e in effs}) < len(effs):
+        raise DataError("--with: an effect is named twice")
+    table = load_campaign(path)
+    rows = []
+
+    def step_row(model, group, step, fit_n, rms, aic, bic, prev, added="", p=math.nan):
+        r = {"model": model, "group": group, "step": step, "n": fit_n, "rms": rms, "AIC": aic, "BIC": bic,
+             "dAIC": math.nan, "dBIC": math.nan, "added": added, "p_value": p, "verdict": ""}
+        if prev is not None and np.isfinite(aic) and np.isfinite(prev[0]):
+            r.update(dAIC=aic - prev[0], dBIC=bic - prev[1],
+                     verdict="pays for itself (BIC falls)" if bic < prev[1] else "does not pay for itself (BIC rises)")
+        return r
+
+    wohler_effs = [e for e in effs if e.observable == "ln_N_U"]
+    if wohler_effs:
+        from scipy.stats import chi2
+
+        for base in reg.regress(table, models=models, censored=censored):
+            group = base.group + (" + ln p0" if base.pressure_term else "")
+            sub = table if base.p0_kPa is None else \
+                table.loc[np.isclose(table["p0_kPa"].to_numpy(dtype=float), base.p0_kPa)]
+            prev, prev_fit = None, None
+            for j in range(len(wohler_effs) + 1):
+                names = [e.name for e in wohler_effs[:j]]
+                fit = base if j == 0 else reg.fit_wohler(sub, base.model, base.pressure_term, censored, base.group,
+                                                         base.p0_kPa, effects=names)
+                step = "fit" if j == 0 else f"+ {names[-1]}"
+                if fit.status not in ("fitted", "not converged"):
+                    rows.append(step_row(base.model, group, step, fit.n, math.nan, math.nan, math.nan, None)
+                                | {"verdict": fit.status})
+                    break
+                liq, _ = reg._usable(sub, fit.terms)
+                rms = float(np.sqrt(np.mean((np.log(liq["N_U"].to_numpy(dtype=float)) - fit.predict_ln_n_u(liq)) ** 2)))
+                added, p = "", math.nan
+                if j > 0 and prev_fit is not None:
+                    new = [t for t in fit.terms if t not in prev_fit.terms]
+                    added = ", ".join(f"{reg.LETTERS[t]} = {fit.params[reg.LETTERS[t]]:.3g} ± "
+                                      f"{fit.se[reg.LETTERS[t]]:.2g}" for t in new)
+                    p = float(chi2.sf(2 * (fit.llf - prev_fit.llf), len(new)))
+                rows.append(step_row(base.model, group, step, fit.n, rms, fit.aic, fit.bic, prev, added, p))
+                prev, prev_fit = (fit.aic, fit.bic), fit
+    theta_effs = [e for e in effs if e.observable == "theta"]
+    if theta_effs:
+        import statsmodels.api as sm
+
+        from .compare import design_of
+
+        runs = fit_runs(table, delta_f=delta_f, min_cycles=min_cycles)
+        ok = runs.loc[runs["status"].isin(["fitted", "at bound"]) & runs["N_U"].notna()]
+        groups = [(f"{p:g} kPa", ok.loc[np.isclose(ok["p0_kPa"], p)]) for p in sorted(ok["p0_kPa"].unique())]
+        if len(groups) > 1:
+            groups.append(("pooled", ok))
+        if not groups:
+            raise DataError(f"--with {theta_effs[0].name}: {path} has no run with a fitted theta (cycles.csv)")
+        for gname, g in groups:
+            terms, prev, prev_res = ["const"], None, None
+            y = g["theta"].to_numpy(dtype=float)
+            for j in range(len(theta_effs) + 1):
+                if j:
+                    terms = [*terms[:-1], *theta_effs[j - 1].terms, "const"]
+                X = design_of("theta", g, terms)
+                step = "theta = theta0" if j == 0 else f"+ {theta_effs[j - 1].name}"
+                if len(y) <= X.shape[1] or np.linalg.matrix_rank(X) < X.shape[1]:
+                    rows.append(step_row("theta", gname, step, len(y), math.nan, math.nan, math.nan, None)
+                                | {"verdict": "too few runs or a constant column"})
+                    break
+                res = sm.OLS(y, X).fit()
+                added, p = "", math.nan
+                if j:
+                    new = theta_effs[j - 1].terms
+                    idx = [terms.index(t) for t in new]
+                    added = ", ".join(f"{theta_effs[j - 1].param_of(t).name} = {res.params[i]:.3g} ± {res.bse[i]:.2g}"
+                                      for t, i in zip(new, idx, strict=True))
+                    p = float(res.compare_f_test(prev_res)[1])
+                rows.append(step_row("theta", gname, step, len(y), float(np.sqrt(np.mean(res.resid**2))),
+                                     float(res.aic), float(res.bic), prev, added, p))
+                prev, prev_res = (float(res.aic), float(res.bic)), res
+    return pd.DataFrame(rows)
 
 
 def export_params(path, out: str | Path, models=None, censored: str = "exclude", draw: int = 0,

@@ -286,3 +286,46 @@ def theta_statistics(fits: pd.DataFrame) -> pd.DataFrame:
             else math.nan,
         })
     return pd.DataFrame(rows, columns=CONDITION_COLUMNS)
+
+
+def fit_theta_relative(n_c, ratio, n_u, delta_f: float = DELTA_F, bounds=THETA_BOUNDS) -> ThetaFit:
+    """theta of a degradation curve measured relative to its own first cycle.
+
+    A laboratory time series gives q_max(N_c) / q_max(1), not delta_s (which is relative to the
+    monotonic backbone). The law relative to its first cycle is delta_s(N_c / N_U) / delta_s(1 / N_U);
+    it is fitted (bounded least squares, as :func:`fit_theta`) to the points 1 < N_c < N_U, which
+    carry the shape: the first is 1 by construction and the last is set by the liquefaction
+    criterion (q_max <= delta_f q_max(1)), not by theta. Needs N_U >= 3.
+    """
+    from scipy.optimize import least_squares
+
+    nc = np.asarray(n_c, dtype=float)
+    y = np.asarray(ratio, dtype=float)
+    if nc.shape != y.shape:
+        raise ValueError("n_c and ratio must have the same length")
+    if not (np.isfinite(n_u) and n_u > 0):
+        raise ValueError(f"N_U must be finite and > 0, got {n_u!r}")
+    keep = np.isfinite(nc) & np.isfinite(y) & (nc > 1) & (nc < n_u)
+    D = nc[keep] / n_u
+    y = y[keep]
+    n = int(D.size)
+    if n == 0:
+        return ThetaFit(math.nan, math.nan, n, math.nan, False, status="too few cycles")
+    lo, hi = bounds
+    d1 = 1.0 / n_u
+
+    def law(theta):
+        return delta_s(D, theta, delta_f) / delta_s(d1, theta, delta_f)
+
+    grid = np.geomspace(lo, hi, 41)
+    sse = [float(np.sum((law(g) - y) ** 2)) for g in grid]
+    x0 = float(np.clip(grid[int(np.argmin(sse))], lo * (1 + 1e-9), hi * (1 - 1e-9)))
+    res = least_squares(lambda p: law(p[0]) - y, [x0], bounds=([lo], [hi]), method="trf",
+                        xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    theta = float(res.x[0])
+    ssr = float(np.sum(res.fun**2))
+    jtj = float(np.sum(res.jac**2))
+    dof = n - 1
+    se = math.sqrt(ssr / dof / jtj) if dof > 0 and jtj > 0 else math.nan
+    at_bound = bool(theta <= lo * (1 + 1e-6) or theta >= hi * (1 - 1e-6))
+    return ThetaFit(theta, se, n, math.sqrt(ssr / n), at_bound, status="at bound" if at_bound else "fitted")

@@ -35,10 +35,13 @@ MODELS: dict[str, tuple[str, ...]] = {
     "eps-d80": ("ln_eps", "D80_mm"),
     "eps-cc-d80": ("ln_eps", "CC_pct", "D80_mm"),
 }
-# term -> coefficient letter of eq. 6 (e: the pressure term beyond the paper)
-LETTERS = {"ln_eps": "a", "CC_pct": "b", "D80_mm": "c", "const": "d", "ln_p0": "e"}
+# term -> coefficient letter of eq. 6 (e: the pressure term beyond the paper; f, g, h: the terms the
+# effect registry adds, liqdem.effects: Cu, e0 and the pressure dependence of the slope)
+LETTERS = {"ln_eps": "a", "CC_pct": "b", "D80_mm": "c", "const": "d", "ln_p0": "e", "Cu": "f", "e0": "g",
+           "ln_eps_ln_p0": "h"}
 TERM_TEXT = {"ln_eps": "ln(eps_pct)", "CC_pct": "CC_pct", "D80_mm": "D80_mm", "const": "1",
-             "ln_p0": "ln(p0_kPa/100)"}
+             "ln_p0": "ln(p0_kPa/100)", "Cu": "Cu", "e0": "e0", "ln_eps_ln_p0": "ln(eps_pct/0.1) ln(p0_kPa/100)"}
+TEXT_TERM = {v: k for k, v in TERM_TEXT.items()}
 P_REF_KPA = 100.0
 CENSORED_METHODS = ("exclude", "tobit")
 
@@ -70,6 +73,7 @@ class WohlerFit:
     llf: float
     status: str = "fitted"
     notes: list[str] = field(default_factory=list)
+    effects: list[str] = field(default_factory=list)  # registry effects added to the model (--with)
 
     @property
     def letters(self) -> list[str]:
@@ -96,7 +100,7 @@ class WohlerFit:
         out = {"model": self.model, "group": self.group, "p0_kPa": self.p0_kPa,
                "pressure_term": self.pressure_term, "method": self.method, "n": self.n,
                "n_censored": self.n_censored}
-        for letter in "abcde":
+        for letter in "abcde" + "".join(sorted(set(self.params) - set("abcde"))):
             out[letter] = self.params.get(letter, math.nan)
             out[f"{letter}_se"] = self.se.get(letter, math.nan)
         out.update({"sigma": self.sigma, "R2": self.r2, "R2_adj": self.r2_adj, "AIC": self.aic,
@@ -115,6 +119,7 @@ class WohlerFit:
             "cov": [[float(v) for v in r] for r in self.cov],
             "sigma": self.sigma, "n": self.n, "n_censored": self.n_censored,
             "R2": self.r2, "R2_adj": self.r2_adj, "AIC": self.aic, "BIC": self.bic,
+            **({"effects": list(self.effects)} if self.effects else {}),
         }
 
 
@@ -123,31 +128,56 @@ def equation(terms) -> str:
     return "ln(N_U) = " + " + ".join(parts)
 
 
-def model_terms(model: str, pressure_term: bool = False) -> list[str]:
+def model_terms(model: str, pressure_term: bool = False, extra_terms=()) -> list[str]:
+    """The design terms of a model of Table 7 (with the pressure term and ``extra_terms`` before the
+    constant)."""
     if model not in MODELS:
         raise ValueError(f"unknown model {model!r}; models: {', '.join(MODELS)}")
-    return [*MODELS[model], *(["ln_p0"] if pressure_term else []), "const"]
+    terms = [*MODELS[model], *(["ln_p0"] if pressure_term else [])]
+    terms += [t for t in extra_terms if t not in terms]
+    return [*terms, "const"]
 
 
 def design(table: pd.DataFrame, terms) -> np.ndarray:
-    """The regressor matrix of ``terms`` for the rows of ``table``."""
+    """The regressor matrix of ``terms`` for the rows of ``table`` (a term of the effect registry,
+    :mod:`liqdem.effects`, is that effect's column; any other term is the column of that name)."""
+    from ..effects import by_term, term_column
+
     cols = []
     for t in terms:
         if t == "ln_eps":
             cols.append(np.log(table["strain_amp_pct"].to_numpy(dtype=float)))
-        elif t == "ln_p0":
-            cols.append(np.log(table["p0_kPa"].to_numpy(dtype=float) / P_REF_KPA))
         elif t == "const":
             cols.append(np.ones(len(table)))
+        elif (eff := by_term(t)) is not None and eff.observable == "ln_N_U":
+            cols.append(term_column(t, table))
         else:
             cols.append(table[t].to_numpy(dtype=float))
     return np.column_stack(cols) if cols else np.zeros((len(table), 0))
 
 
+def needed_columns(terms) -> list[str]:
+    """The table columns the design of ``terms`` reads."""
+    from ..effects import by_term
+
+    out = []
+    for t in terms:
+        if t == "ln_eps":
+            need = ["strain_amp_pct"]
+        elif t == "const":
+            need = []
+        elif (eff := by_term(t)) is not None and eff.observable == "ln_N_U":
+            need = list(eff.needs)
+        else:
+            need = [t]
+        out += [c for c in need if c not in out]
+    return out
+
+
 def _usable(table: pd.DataFrame, terms) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(liquefied, censored) complete runs with finite regressors."""
     t = table.loc[table["status"] == "complete"]
-    need = [c for c in ("CC_pct", "D80_mm") if c in terms]
+    need = [c for c in needed_columns(terms) if c not in ("strain_amp_pct", "p0_kPa")]
     if need:
         t = t.loc[np.all(np.isfinite(t[need].to_numpy(dtype=float)), axis=1)]
     cens = t.loc[t["censored"].astype(bool)]
@@ -164,15 +194,24 @@ def _failed(model, group, p0, pterm, method, terms, n, n_cens, why) -> WohlerFit
 
 
 def fit_wohler(table: pd.DataFrame, model: str, pressure_term: bool = False, censored: str = "exclude",
-               group: str = "pooled", p0_kPa: float | None = None) -> WohlerFit:
+               group: str = "pooled", p0_kPa: float | None = None, effects=()) -> WohlerFit:
     """Fit one model of eq. 6 to the complete runs of ``table`` (see the module text for ``censored``).
 
-    A fit that the data cannot support (fewer runs than coefficients + 1, or a design of
-    deficient rank, e.g. a constant CC) comes back with status saying so and NaN coefficients.
+    ``effects``: names of regression-level effects of :mod:`liqdem.effects` (observable ln N_U) whose
+    terms join the model (``liqdem regress --with``). A fit that the data cannot support (fewer runs
+    than coefficients + 1, or a design of deficient rank, e.g. a constant CC) comes back with status
+    saying so and NaN coefficients.
     """
     if censored not in CENSORED_METHODS:
         raise ValueError(f"censored must be one of {', '.join(CENSORED_METHODS)}, not {censored!r}")
-    terms = model_terms(model, pressure_term)
+    from ..effects import get
+
+    effs = [get(e) for e in effects]
+    for e in effs:
+        if e.level != "regression" or e.observable != "ln_N_U":
+            raise ValueError(f"effect {e.name} does not enter the Wöhler regression "
+                             f"(it acts on {e.observable or e.level})")
+    terms = model_terms(model, pressure_term, [t for e in effs for t in e.terms])
     liq, cens = _usable(table, terms)
     method = "OLS" if censored == "exclude" else "Tobit"
     use_cens = censored == "tobit" and len(cens) > 0
@@ -180,13 +219,17 @@ def fit_wohler(table: pd.DataFrame, model: str, pressure_term: bool = False, cen
     n, k = len(data), len(terms)
     args = (model, group, p0_kPa, pressure_term, method, terms, n, len(cens))
     if n < k + 1:
-        return _failed(*args, f"too few runs ({n} for {k} coefficients)")
-    X = design(data, terms)
-    if np.linalg.matrix_rank(X) < k:
-        return _failed(*args, "rank-deficient design (a covariate does not vary)")
-    if not use_cens:
-        return _fit_ols(liq, X, *args)
-    return _fit_tobit(liq, cens, X, *args)
+        fit = _failed(*args, f"too few runs ({n} for {k} coefficients)")
+    else:
+        X = design(data, terms)
+        if np.linalg.matrix_rank(X) < k:
+            fit = _failed(*args, "rank-deficient design (a covariate does not vary)")
+        elif not use_cens:
+            fit = _fit_ols(liq, X, *args)
+        else:
+            fit = _fit_tobit(liq, cens, X, *args)
+    fit.effects = [e.name for e in effs]
+    return fit
 
 
 def _fit_ols(liq, X, model, group, p0, pterm, method, terms, n, n_cens) -> WohlerFit:

@@ -245,3 +245,150 @@ def _grading_moments(stats: list[dict]) -> dict:
     c = np.cov(cc, d80) if len(stats) > 1 else np.zeros((2, 2))
     return {"CC_pct": float(cc.mean()), "D80_mm": float(d80.mean()), "CC_var": float(c[0, 0]),
             "D80_var": float(c[1, 1]), "cov": float(c[0, 1])}
+
+
+# --- synthetic measurements with hidden effects (liqdem synth) ---------------------------------------
+
+SYNTH_PRESSURES_KPA = (50.0, 100.0, 200.0, 400.0)
+SYNTH_STRAINS_PCT = (0.05, 0.07, 0.1, 0.15, 0.2)
+SYNTH_RANGES = {"e0": (0.55, 0.70), "D80_mm": (0.24, 0.32), "CC_pct": (50.0, 65.0), "Cu": (1.5, 1.9)}
+SYNTH_FREQUENCY_HZ = 0.0083
+
+
+def _series(rng, n_u: int, theta: float, p0: float, eps: float, delta_f: float, noise: float,
+            samples: int) -> pd.DataFrame:
+    """A strain-controlled cyclic time series whose cycle peaks follow eq. 4 to liquefaction at n_u."""
+    q_ref = p0 * 0.45 * (eps / 0.1) ** 0.3
+    k = np.arange(1, n_u + 1, dtype=float)
+    qc = q_ref * delta_s(k / n_u, theta, delta_f) * (1.0 + noise * rng.standard_normal(n_u))
+    threshold = delta_f * qc[0]
+    qc[1:-1] = np.maximum(qc[1:-1], threshold * 1.001)
+    if n_u > 1:
+        qc[-1] = min(qc[-1], threshold * 0.999)
+    ru_end = 0.95 * np.clip((1.0 - qc / q_ref) / (1.0 - delta_f), 0.0, 1.0)
+    ru_start = np.r_[0.0, ru_end[:-1]]
+    phase = (np.arange(samples) + 0.5) / samples  # no sample on a zero crossing
+    s = np.sin(2 * np.pi * phase)
+    period = 1.0 / SYNTH_FREQUENCY_HZ
+    t = ((k[:, None] - 1.0) + phase[None, :]) * period
+    q = qc[:, None] * np.where(s > 0, s, 0.6 * s)[None, :]
+    ru = ru_start[:, None] + (ru_end - ru_start)[:, None] * phase[None, :]
+    p = p0 * (1.0 - ru) + 0.1 * q
+    return pd.DataFrame({"t_s": t.ravel(), "eps_zz_pct": np.tile(eps * s, n_u), "q_kPa": q.ravel(), "p_kPa": p.ravel()})
+
+
+def make_measurements(out: str | Path, model, effects=(), noise_sd: float = 0.15, n_tests: int = 60, seed: int = 0,
+                      pressures=SYNTH_PRESSURES_KPA, strains=SYNTH_STRAINS_PCT, ranges=None, curves: bool | None = None,
+                      theta_sd: float = 0.02, delta_s_noise: float = 0.01, samples_per_cycle: int = 32,
+                      max_cycles: int = 1000, force: bool = False) -> dict:
+    """Synthetic measurements from ``model`` (a :class:`liqdem.analysis.model.FatigueModel`) with
+    ``effects`` switched on, written to the folder ``out`` (``liqdem synth``).
+
+    ``effects``: (effect, values) pairs of regression-level effects of :mod:`liqdem.effects`; an effect
+    adds ``value * (column - reference)`` to its observable. The tests form a balanced design over
+    ``pressures`` x ``strains`` (in turn); e0, D80, CC and Cu are drawn uniformly and independently in
+    ``ranges`` (default :data:`SYNTH_RANGES`), so every candidate variable varies, with an effect or
+    without. ln N_U = model + effects + N(0, ``noise_sd``), N_U rounded to whole cycles (>= 1); a test
+    beyond ``max_cycles`` is not a Wöhler point and is dropped (counted). With ``curves`` (default:
+    when a theta effect is on) each test also gets a cyclic time series (``cyclic.csv``, ``test_id``
+    blocks, ``samples_per_cycle`` samples a cycle) whose q_max follows eq. 4 with the test's theta =
+    model theta + theta effects + N(0, ``theta_sd``), times 1 + N(0, ``delta_s_noise``).
+
+    Files: ``wohler.csv`` (test_id, p0_kPa, strain_amp_pct, N_U, e0, D80_mm, CC_pct, Cu), ``cyclic.csv``,
+    ``truth.csv`` (each test's ln N_U before noise and rounding; theta of the law, and the test's own with
+    its scatter) and ``synth.toml`` (the
+    model, the effects, the seed and the settings). Same seed, same files. Returns the synth.toml content.
+    """
+    from ..config import ConfigError
+    from ..store import _plain, write_atomic
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"-o {out}: exists and is not a folder")
+    if out.exists() and any(out.iterdir()) and not force:
+        raise ConfigError(f"-o {out}: exists and is not empty (--force writes into it)")
+    if n_tests < 4:
+        raise ConfigError(f"--tests {n_tests}: must be >= 4")
+    if not (noise_sd >= 0 and math.isfinite(noise_sd)):
+        raise ConfigError(f"--noise {noise_sd:g}: must be >= 0")
+    if not (theta_sd >= 0 and delta_s_noise >= 0):
+        raise ConfigError("--theta-sd and --delta-s-noise must be >= 0")
+    if samples_per_cycle < 8:
+        raise ConfigError(f"samples_per_cycle = {samples_per_cycle}: must be >= 8")
+    pressures = [float(p) for p in pressures]
+    strains = [float(e) for e in strains]
+    for name, vals in (("--pressures", pressures), ("--strains", strains)):
+        if not vals or any(not (v > 0 and math.isfinite(v)) for v in vals):
+            raise ConfigError(f"{name} {','.join(f'{v:g}' for v in vals)}: give values > 0")
+    ranges = dict(SYNTH_RANGES if ranges is None else ranges)
+    if not model.has_wohler:
+        raise ConfigError(f"MODEL {model.source}: synth needs a model with a Wöhler law (a regression)")
+    names = [e.name for e, _ in effects]
+    if len(set(names)) < len(names):
+        raise ConfigError(f"--effect: {names} names an effect twice")
+    for e, _ in effects:
+        if e.level != "regression":
+            raise ConfigError(f"--effect {e.name}: a {e.level}-level effect; synth makes regression-level data")
+        if not model.missing_terms(e):
+            raise ConfigError(f"--effect {e.name}: the model ({model.label}) has it already")
+    theta_on = any(e.observable == "theta" and not e.is_absent(v) for e, v in effects)
+    curves = theta_on if curves is None else bool(curves)
+    if curves and not model.has_theta:
+        raise ConfigError(f"MODEL {model.source}: degradation curves need a model with theta")
+
+    ss = np.random.SeedSequence(seed)
+    rng_cond, rng_nu, rng_theta, rng_curve = (np.random.default_rng(c) for c in ss.spawn(4))
+    combos = [(p, e) for p in pressures for e in strains]
+    pick = [combos[i % len(combos)] for i in range(n_tests)]
+    t = pd.DataFrame({"test_id": [f"S{i + 1:03d}" for i in range(n_tests)],
+                      "p0_kPa": [c[0] for c in pick], "strain_amp_pct": [c[1] for c in pick]})
+    for c, (lo, hi) in ranges.items():
+        t[c] = rng_cond.uniform(lo, hi, n_tests)
+    ln_true = np.asarray(model.predict_ln_n_u(t), dtype=float)
+    for e, v in effects:
+        if e.observable == "ln_N_U":
+            ln_true = ln_true + e.contribution(t, v)
+    ln_meas = ln_true + noise_sd * rng_nu.standard_normal(n_tests)
+    n_u = np.maximum(1, np.round(np.exp(np.minimum(ln_meas, 50.0)))).astype(int)
+    t["N_U"] = n_u
+    theta = np.asarray(model.predict_theta(t), dtype=float) if model.has_theta else np.full(n_tests, np.nan)
+    for e, v in effects:
+        if e.observable == "theta":
+            theta = theta + e.contribution(t, v)
+    theta_law = theta
+    theta = np.clip(theta + theta_sd * rng_theta.standard_normal(n_tests), 0.2, 5.0)
+    keep = n_u <= max_cycles
+    dropped = int((~keep).sum())
+    truth = pd.DataFrame({"test_id": t["test_id"], "ln_N_U_true": ln_true, "N_U": n_u, "theta_law": theta_law,
+                          "theta_true": theta})
+    t, truth = t.loc[keep].reset_index(drop=True), truth.loc[keep].reset_index(drop=True)
+    series = []
+    if curves:
+        for r, th in zip(t.itertuples(), truth["theta_true"], strict=True):
+            ts = _series(rng_curve, int(r.N_U), float(th), float(r.p0_kPa), float(r.strain_amp_pct),
+                         model.delta_f, delta_s_noise, samples_per_cycle)
+            ts.insert(0, "test_id", r.test_id)
+            series.append(ts)
+    doc = {
+        "kind": "synthetic measurements", "generator": "liqdem.analysis.synthetic.make_measurements",
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "seed": seed, "tests": int(len(t)), "dropped_beyond_max_cycles": dropped, "max_cycles": max_cycles,
+        "noise_sd_ln_N_U": noise_sd, "theta_sd": theta_sd, "delta_s_noise": delta_s_noise, "curves": curves,
+        "pressures_kPa": pressures, "strains_pct": strains,
+        "ranges": {k: list(v) for k, v in ranges.items()},
+        "model": {"source": model.source, "label": model.label, "equation": model.equation()},
+        "effects": {e.name: dict(v) for e, v in effects},
+        "files": ["wohler.csv", *(["cyclic.csv"] if curves else []), "truth.csv"],
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    head = (f"# synthetic Wöhler points (liqdem synth, seed {seed}): {model.label}"
+            + "".join(f" + {e.name}({', '.join(f'{k}={x:g}' for k, x in v.items())})" for e, v in effects)
+            + f", noise sd {noise_sd:g} on ln N_U\n")
+    cols = ["test_id", "p0_kPa", "strain_amp_pct", "N_U", *ranges]
+    write_atomic(out / "wohler.csv", (head + t[cols].to_csv(index=False, float_format="%.6g")).encode())
+    if curves:
+        write_atomic(out / "cyclic.csv", pd.concat(series, ignore_index=True).to_csv(index=False,
+                                                                                      float_format="%.6g").encode())
+    write_atomic(out / "truth.csv", truth.to_csv(index=False, float_format="%.8g").encode())
+    write_atomic(out / "synth.toml", tomli_w.dumps(_plain(doc)).encode())
+    return doc

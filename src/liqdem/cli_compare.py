@@ -1,0 +1,335 @@
+"""``liqdem compare``, ``diagnose``, ``synth`` and ``effects``: the model against measurements, which effect
+it lacks, adding it, and synthetic measurements with hidden effects (thin click commands over
+:mod:`liqdem.analysis.compare`, :mod:`liqdem.analysis.model`, :mod:`liqdem.measurements` and
+:mod:`liqdem.effects`).
+
+Tables go to stdout (``--format table|csv|json``), the verdict, the explanation and notes to stderr.
+Figures (PNG) go to ``figures/`` next to the first measurement file (inside the MODEL folder for
+built-in measurements, else ./figures) unless ``--figures DIR`` or ``--no-figures``. Bad input: one
+line ``error: ...`` on stderr, exit 2, nothing written. No numba on this path.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .cli_analysis import CENSORED, FORMATS, MODEL_NAMES, _bad, _emit, _guard, _note, _records
+
+KINDS = ("wohler", "cyclic", "monotonic")
+
+def _all_levels() -> None:
+    """Register every level's effects: the DEM-level ones live in their own module, where it exists."""
+    import importlib.util
+
+    if importlib.util.find_spec("liqdem.dem_effects") is not None:
+        importlib.import_module("liqdem.dem_effects")
+
+
+def _measurement_options(fn):
+    fn = click.option("--units", "units", multiple=True, metavar="NAME=UNIT,...",
+                      help="the unit of a column: pressure kPa|MPa|Pa|psi, strain and CC %|-, length mm|m|um, "
+                           "time s|min (e.g. p0_kPa=MPa)")(fn)
+    fn = click.option("--columns", "columns", multiple=True, metavar="NAME=THEIRS,...",
+                      help="which of the file's columns holds a quantity (e.g. N_U=Ncyc,p0_kPa=sigma3)")(fn)
+    fn = click.option("--kind", type=click.Choice(KINDS), help="kind of every measurement file [from its columns]")(fn)
+    return fn
+
+
+def _model_options(fn):
+    fn = click.option("--censored", default="exclude", show_default=True, metavar="exclude|tobit",
+                      help="a campaign MODEL's Wöhler fits: censored runs left out or in a Tobit likelihood")(fn)
+    fn = click.option("--group", metavar="GROUP",
+                      help="which fit of MODEL: '100 kPa', 'pooled' or 'pooled+p' (pooled with ln p0) "
+                           "[pooled+p for measurements at several pressures, else the nearest pressure]")(fn)
+    fn = click.option("--model", "wohler", metavar="NAME",
+                      help=f"which Wöhler model of MODEL: {', '.join(MODEL_NAMES)} [the best R2 the measurements' "
+                           f"columns allow]")(fn)
+    return fn
+
+
+def _load(model_spec, measurements, kind, columns, units, wohler, group, censored):
+    from . import measurements as M
+    from .analysis.model import load_model
+
+    if not measurements:
+        raise _bad("MEASUREMENTS: give at least one measurement file (or builtin:paper)")
+    if wohler is not None and wohler not in MODEL_NAMES:
+        raise _bad(f"--model {wohler}: unknown model; allowed {', '.join(MODEL_NAMES)}")
+    if censored not in CENSORED:
+        raise _bad(f"--censored {censored}: allowed {', '.join(CENSORED)}")
+    meas = _guard(M.load, list(measurements), kind=kind, columns=list(columns), units=list(units))
+    model = _guard(load_model, model_spec, model=wohler, group=group, measurements=meas, censored=censored)
+    return model, meas
+
+
+def _figures_dir(model_spec, measurements, figures, no_figures) -> Path | None:
+    if no_figures:
+        return None
+    if figures:
+        out = Path(figures)
+    else:
+        first = next((Path(m) for m in measurements if Path(m).is_file()), None)
+        if first is not None:
+            out = first.parent / "figures"
+        elif Path(model_spec).is_dir():
+            out = Path(model_spec) / "figures"
+        else:
+            out = Path("figures")
+    if out.exists() and not out.is_dir():
+        raise _bad(f"--figures {out}: exists and is not a directory")
+    return out
+
+
+def _check_save(save):
+    if save is None:
+        return None
+    p = Path(save)
+    if p.suffix.lower() not in (".toml", ".json"):
+        raise _bad(f"--save {save}: unknown format {p.suffix or '(no suffix)'}; allowed .toml, .json")
+    if not p.parent.is_dir():
+        raise _bad(f"--save {save}: folder {p.parent} does not exist")
+    return p
+
+
+def _notes(model, meas):
+    for n in [*model.notes, *meas.notes]:
+        _note(n)
+
+
+def _figures_note(paths):
+    if paths:
+        click.echo(f"figures: {len(paths)} files in {Path(paths[0]).parent}", err=True)
+
+
+@click.command("compare")
+@click.argument("model_spec", metavar="MODEL")
+@click.argument("measurements", nargs=-1, metavar="MEASUREMENTS...")
+@_model_options
+@_measurement_options
+@click.option("--with", "with_effects", multiple=True, metavar="EFFECT",
+              help="re-fit the model with this effect (repeat to add several in turn; see liqdem effects) and report "
+                   "the error and AIC/BIC before and after")
+@click.option("--save", type=click.Path(), help="with --with: write the re-fitted model (.toml/.json; a MODEL again)")
+@click.option("--per-test", is_flag=True, help="one row per test and observable instead of the breakdown")
+@click.option("--figures", type=click.Path(), help="folder for the figures [see above]")
+@click.option("--no-figures", is_flag=True, help="write no figures")
+@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
+def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns, units, with_effects, save,
+                per_test, figures, no_figures, fmt):
+    """Compare MODEL with MEASUREMENTS: where does it fail?
+
+    The same observables are extracted from both: N_U (error ln(measured/model)), the Wöhler slope per
+    pressure, theta and the degradation curve q_max/q_max(1) of cyclic time series, q_max, loop asymmetry
+    and secant stiffness of the first cycle (DEM models), the monotonic backbone (monotonic runs). The
+    table gives the error (bias, rms) overall, by pressure, by amplitude and by condition; stderr a
+    two-line verdict. Figures: measured against modelled, residuals against each condition variable.
+
+    With --with EFFECT the model's own parameters and the effect's are re-fitted to the measurements,
+    and the table gives the error, AIC and BIC of each step (an effect pays for itself when BIC falls).
+
+    \b
+    MODEL: a parameter file from export-params (.toml/.json), builtin:table7 (the paper's Table 7
+    and Tables 5-6), a campaign folder, or a cyclic or monotonic run directory.
+    MEASUREMENTS: CSV files with units in the column names: Wöhler points (p0_kPa,
+    strain_amp_pct, N_U; optionally e0, D80_mm, CC_pct, Cu, test_id), cyclic time series (t_s,
+    eps_zz_pct, q_kPa, p_kPa; optionally test_id), monotonic curves (eps_zz_pct, q_kPa); or
+    builtin:paper (the paper's measured N_U: LEAP at 100 kPa, Vasko at 200 kPa).
+    """
+    from .analysis import compare as C
+    from .effects import get
+
+    _all_levels()
+    out = _figures_dir(model_spec, measurements, figures, no_figures)
+    save_path = _check_save(save)
+    if save_path is not None and not with_effects:
+        raise _bad("--save: only with --with (it writes the re-fitted model)")
+    for e in with_effects:
+        _guard(get, e, "--with")
+    model, meas = _load(model_spec, measurements, kind, columns, units, wohler, group, censored)
+    rep = _guard(C.compare, model, meas)
+    refit = None
+    if with_effects:
+        refit = _guard(C.add_effects, model, meas, list(with_effects))
+        after = _guard(C.compare, refit.model, meas)
+    _notes(model, meas)
+    for n in rep.not_compared:
+        _note(f"not compared: {n}")
+    click.echo(f"model: {model.label}: {model.equation()}", err=True)
+    for line in rep.verdict:
+        click.echo(line, err=True)
+    if refit is not None:
+        click.echo(f"after adding {', '.join(with_effects)}: {refit.model.equation()}", err=True)
+        for line in after.verdict:
+            click.echo(line, err=True)
+    paths = []
+    if out is not None:
+        from .plots import compare_figures
+
+        paths = compare_figures(rep, out)
+        if refit is not None:
+            paths += compare_figures(after, out, suffix="_with_" + "_".join(with_effects))
+    if save_path is not None:
+        from .analysis.params import write_params
+
+        write_params(save_path, refit.model.as_dict())
+        click.echo(f"wrote {save_path}", err=True)
+    _figures_note(paths)
+    if refit is not None:
+        rows = _records(refit.steps)
+        if fmt == "table":
+            rows = [{"observable": r["observable"], "step": r["step"], "params": r["params"], "n": r["n"],
+                     "rms": r["rms"], "AIC": r["AIC"], "BIC": r["BIC"], "dAIC": r["dAIC"], "dBIC": r["dBIC"],
+                     "added": r["added"], "p": r["p_value"], "verdict": r["verdict"]} for r in rows]
+        _emit(rows, fmt, f"adding {', '.join(with_effects)} to {model.label}")
+        return
+    if per_test:
+        table = rep.residuals.drop(columns=[c for c in ("N_U_measured",) if c in rep.residuals])
+        _emit(_records(table), fmt, "measured against modelled, per test")
+        return
+    rows = _records(rep.summary)
+    if fmt == "table":
+        rows = [{"observable": r["observable"], "group": r["group"], "n": r["n"], "measured": r["measured"],
+                 "model": r["model"], "bias": r["bias"], "rms": r["rms"], "error": r["error"]} for r in rows]
+    _emit(rows, fmt, f"{model.label} against {', '.join(meas.sources)}")
+
+
+@click.command("diagnose")
+@click.argument("model_spec", metavar="MODEL")
+@click.argument("measurements", nargs=-1, metavar="MEASUREMENTS...")
+@_model_options
+@_measurement_options
+@click.option("--alpha", type=float, default=0.01, show_default=True,
+              help="family-wise significance level (Bonferroni over the testable candidates)")
+@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
+def diagnose_cmd(model_spec, measurements, wohler, group, censored, kind, columns, units, alpha, fmt):
+    """Which physical effect does MODEL lack? Rank the candidate effects by what they explain.
+
+    Each effect of the registry that the model lacks (liqdem effects) is scored against the residual
+    of the measurements once the model's own parameters re-adjust: a score (Lagrange multiplier) test,
+    LM = n R2 of the auxiliary regression of the re-fitted model's residuals on [its terms, the
+    effect's terms], chi-squared with one degree of freedom per effect parameter (statsmodels
+    compare_lm_test). Per candidate: the explained fraction R2, the p-value, the sign of the fitted
+    parameters; significant when p < alpha / m (Bonferroni over the m testable candidates). Effects
+    the measurements cannot test (a column missing or constant) are listed with why. stderr: the
+    plain-language verdict.
+
+    \b
+    MODEL: a parameter file from export-params (.toml/.json), builtin:table7, or a campaign folder.
+    MEASUREMENTS: as for liqdem compare.
+    """
+    from .analysis import compare as C
+
+    if not 0 < alpha < 1:
+        raise _bad(f"--alpha {alpha:g}: allowed > 0 and < 1")
+    model, meas = _load(model_spec, measurements, kind, columns, units, wohler, group, censored)
+    rep = _guard(C.diagnose, model, meas, alpha=alpha)
+    _notes(model, meas)
+    click.echo(f"model: {model.label}: {model.equation()}", err=True)
+    for line in rep.explanation:
+        click.echo(line, err=True)
+    rows = _records(rep.table.drop(columns=["coef", "log_p"]))
+    if fmt == "table":
+        rows = [{"rank": r["rank"], "effect": r["effect"], "params": r["params"], "n": r["n"], "LM": r["lm"],
+                 "p": r["p_value"], "explained": r["explained"], "sign": r["sign"], "fitted": r["fitted"],
+                 "significant": "yes" if r["significant"] else "", "note": r["why"]} for r in rows]
+    _emit(rows, fmt, f"candidate effects for {model.label} (alpha {alpha:g}, Bonferroni over {rep.m}: "
+                     f"p < {rep.threshold:.2g})")
+
+
+def _floats(text, option):
+    if text is None:
+        return None
+    try:
+        vals = [float(v) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise _bad(f"{option} {text}: give numbers separated by commas") from None
+    if not vals or any(not v > 0 for v in vals):
+        raise _bad(f"{option} {text}: give numbers > 0 separated by commas")
+    return vals
+
+
+@click.command("synth")
+@click.argument("model_spec", metavar="[MODEL]", required=False, default="builtin:table7")
+@click.option("-o", "--output", required=True, type=click.Path(), help="folder to write the measurements into")
+@click.option("--effect", "effect_specs", multiple=True, metavar="NAME[:param=value,...]",
+              help="switch an effect on (repeat for several); without values at its typical dose (liqdem effects)")
+@click.option("--noise", type=float, default=0.15, show_default=True, help="standard deviation of ln N_U")
+@click.option("--tests", "n_tests", type=int, default=60, show_default=True, help="number of tests")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--pressures", metavar="KPA,...", help="confining pressures, kPa [50,100,200,400]")
+@click.option("--strains", metavar="PCT,...", help="strain amplitudes, percent [0.05,0.07,0.1,0.15,0.2]")
+@click.option("--curves/--no-curves", default=None,
+              help="also write cyclic time series (degradation curves) [when a theta effect is on]")
+@click.option("--theta-sd", type=float, default=0.02, show_default=True, help="scatter of theta between tests")
+@click.option("--model", "wohler", metavar="NAME", default=None, help="Wöhler model of MODEL [eps]")
+@click.option("--group", metavar="GROUP", default=None, help="fit of MODEL ['100 kPa' for builtin:table7]")
+@click.option("--force", is_flag=True, help="write into a folder that is not empty")
+@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
+def synth_cmd(model_spec, output, effect_specs, noise, n_tests, seed, pressures, strains, curves, theta_sd, wohler,
+              group, force, fmt):
+    """Synthetic measurements with hidden effects, to test compare and diagnose.
+
+    Wöhler points (wohler.csv) from MODEL (default the paper's Table 7 eps model at 100 kPa) with the
+    chosen effects switched on, plus noise on ln N_U, from a seed; the tests cover the pressures x
+    strain amplitudes and draw e0, D80, CC and Cu independently, so every candidate variable varies
+    whether it has an effect or not. With --curves (or a theta effect) also cyclic time series
+    (cyclic.csv) whose peaks follow the degradation law. truth.csv holds each test's true ln N_U and
+    theta, synth.toml the model, the effects and the settings.
+    """
+    from .analysis.model import load_model
+    from .analysis.synthetic import SYNTH_PRESSURES_KPA, SYNTH_STRAINS_PCT, make_measurements
+    from .effects import parse_spec
+
+    if n_tests < 4:
+        raise _bad(f"--tests {n_tests}: must be >= 4")
+    if not noise >= 0:
+        raise _bad(f"--noise {noise:g}: must be >= 0")
+    if not theta_sd >= 0:
+        raise _bad(f"--theta-sd {theta_sd:g}: must be >= 0")
+    if seed < 0:
+        raise _bad(f"--seed {seed}: must be >= 0")
+    if wohler is not None and wohler not in MODEL_NAMES:
+        raise _bad(f"--model {wohler}: unknown model; allowed {', '.join(MODEL_NAMES)}")
+    _all_levels()
+    ps = _floats(pressures, "--pressures") or SYNTH_PRESSURES_KPA
+    es = _floats(strains, "--strains") or SYNTH_STRAINS_PCT
+    effs = [_guard(parse_spec, s) for s in effect_specs]
+    if model_spec in ("builtin:table7", "table7"):
+        wohler = wohler or "eps"
+        group = group or "100 kPa"
+    model = _guard(load_model, model_spec, model=wohler, group=group)
+    doc = _guard(make_measurements, output, model, effs, noise_sd=noise, n_tests=n_tests, seed=seed, pressures=ps,
+                 strains=es, curves=curves, theta_sd=theta_sd, force=force)
+    click.echo(f"wrote {', '.join(doc['files'])} and synth.toml in {output}", err=True)
+    if doc["dropped_beyond_max_cycles"]:
+        _note(f"{doc['dropped_beyond_max_cycles']} tests beyond {doc['max_cycles']} cycles left out")
+    effects_text = "; ".join(f"{k}: " + ", ".join(f"{p} = {v:g}" for p, v in vals.items())
+                             for k, vals in doc["effects"].items()) or "none"
+    _emit([{"folder": str(output), "tests": doc["tests"], "model": doc["model"]["label"], "effects": effects_text,
+            "noise_sd": noise, "seed": seed, "curves": doc["curves"]}], fmt, "synthetic measurements")
+
+
+@click.command("effects")
+@click.option("--level", type=click.Choice(["regression", "dem"]), help="only the effects of this level")
+@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
+def effects_cmd(level, fmt):
+    """The effect registry: every effect's name, level, parameters (0 = absent), how it enters the model
+    and its physics."""
+    from .effects import REGISTRY
+
+    _all_levels()
+    rows = [e.describe() for e in REGISTRY.values() if level is None or e.level == level]
+    if fmt == "table":
+        rows = [{k: r[k] for k in ("effect", "level", "enters", "parameters")} for r in rows]
+    _emit(rows, fmt, "effects")
+
+
+COMMANDS = (compare_cmd, diagnose_cmd, synth_cmd, effects_cmd)
+
+
+def register(group: click.Group) -> None:
+    """Add compare, diagnose, synth and effects to the ``liqdem`` group."""
+    for cmd in COMMANDS:
+        group.add_command(cmd)
