@@ -145,8 +145,7 @@ def cyclic(cfg: Config, specimen: str | Path | None, out: str | Path, force: boo
         specimen = cached_specimen(cfg, progress=progress, message=message).path
     q_ref, ref_note = _reference_q(reference, cfg.cyclic.strain_pct)
     system, spec_cfg = load_specimen(specimen, cfg)
-    test = CyclicTest(system, cfg.cyclic.strain_pct, cfg.cyclic.frequency_Hz,
-                      cfg.cyclic.max_cycles, cfg.cyclic.delta_f, cfg.cyclic.samples_per_cycle)
+    test = CyclicTest.from_config(system, cfg)
     extra = {"specimen": str(Path(specimen)), "reference": ref_note}
     run = RunDir.create(out, "cyclic", cfg, force=force, extra=extra)
     return _run_cyclic(run, test, cfg, q_ref, progress)
@@ -174,13 +173,11 @@ def resume_cyclic(out: str | Path, progress=None, max_cycles: int | None = None)
         system = load_state(ck)
         with np.load(ck, allow_pickle=False) as z:
             st = {k[5:]: z[k] for k in z.files if k.startswith("test_")}
-        test = CyclicTest(system, cfg.cyclic.strain_pct, cfg.cyclic.frequency_Hz,
-                          cfg.cyclic.max_cycles, cfg.cyclic.delta_f, cfg.cyclic.samples_per_cycle)
+        test = CyclicTest.from_config(system, cfg)
         test.load_state(st)
     else:  # interrupted before the first cycle ended: start again from the specimen
         system, _ = load_specimen(doc["specimen"], cfg)
-        test = CyclicTest(system, cfg.cyclic.strain_pct, cfg.cyclic.frequency_Hz,
-                          cfg.cyclic.max_cycles, cfg.cyclic.delta_f, cfg.cyclic.samples_per_cycle)
+        test = CyclicTest.from_config(system, cfg)
     run.update(status="running")
     return _run_cyclic(run, test, cfg, q_ref, progress)
 
@@ -287,9 +284,7 @@ def monotonic(cfg: Config, specimen: str | Path, out: str | Path, force: bool = 
 
     system, _ = load_specimen(specimen, cfg)
     mc = cfg.monotonic
-    test = MonotonicTest(system, mc.rate_pct_s, drained=mc.drained,
-                         servo_gain=cfg.numerics.servo_gain, samples=mc.samples,
-                         target_pct=mc.strain_pct)
+    test = MonotonicTest.from_config(system, cfg)
     run = RunDir.create(out, "monotonic", cfg, force=force, extra={"specimen": str(Path(specimen))})
     t_wall = time.perf_counter()
     try:

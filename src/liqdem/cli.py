@@ -43,6 +43,16 @@ def _config(config_file, sets, base=None, **cli_values):
     return load(config_file, overrides, base=base)
 
 
+def _effect_sets(effects):
+    """``--effect NAME[:param=value]`` as ``--set`` overrides (numba stays out of --help)."""
+    from .cli_effects import effect_sets
+
+    return effect_sets(effects)
+
+
+EFFECT_HELP = "a grain-scale effect, e.g. hertz, k0-fabric:k0=0.5, rolling:eta_r=0 (see: liqdem effects)"
+
+
 def _specimen_config(specimen):
     from .store import RunDir
 
@@ -129,13 +139,14 @@ def _sample_progress(stage, st):
 @click.option("-o", "--output", required=True, type=click.Path(), help="run directory to write")
 @click.option("--config", "config_file", type=click.Path(), help="TOML file with any parameter")
 @click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE", help="override a key")
+@click.option("--effect", "effects", multiple=True, metavar="NAME[:PARAM=VALUE,...]", help=EFFECT_HELP)
 @click.option("--force", is_flag=True, help="replace an existing run directory")
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
 @click.option("-q", "--quiet", is_flag=True, help="no progress on stderr")
 def sample(pressure, void_ratio, particles, seed, grading, friction, output, config_file, sets,
-           force, fmt, quiet):
+           effects, force, fmt, quiet):
     """Prepare a periodic-cell specimen at a pressure and void ratio (paper, section 2.3)."""
-    cfg = _guard(_config, config_file, sets, **{
+    cfg = _guard(_config, config_file, (*sets, *_guard(_effect_sets, effects)), **{
         "sample.pressure_kPa": pressure, "sample.void_ratio": void_ratio,
         "sample.particles": particles, "sample.seed": seed, "sample.grading": grading,
         "material.friction_deg": friction,
@@ -187,11 +198,12 @@ def _next_free(path):
 @click.option("--resume", "resume_dir", type=click.Path(), help="continue an interrupted run")
 @click.option("--config", "config_file", type=click.Path(), help="TOML file with any parameter")
 @click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE", help="override a key")
+@click.option("--effect", "effects", multiple=True, metavar="NAME[:PARAM=VALUE,...]", help=EFFECT_HELP)
 @click.option("--force", is_flag=True, help="replace an existing run directory")
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
 @click.option("-q", "--quiet", is_flag=True, help="no progress on stderr")
 def cyclic(specimen, strain, frequency, max_cycles, friction, reference, output, resume_dir,
-           config_file, sets, force, fmt, quiet):
+           config_file, sets, effects, force, fmt, quiet):
     """Strain-controlled cyclic undrained (constant-volume) test to liquefaction.
 
     Without SPECIMEN the default specimen (the paper's: 3000 particles, 100 kPa, e = 0.608) is
@@ -205,7 +217,7 @@ def cyclic(specimen, strain, frequency, max_cycles, friction, reference, output,
             run = _guard(api.resume_cyclic, resume_dir, progress=rep, max_cycles=max_cycles)
     else:
         base = _guard(_specimen_config, specimen)
-        cfg = _guard(_config, config_file, sets, base=base, **{
+        cfg = _guard(_config, config_file, (*sets, *_guard(_effect_sets, effects)), base=base, **{
             "cyclic.strain_pct": strain, "cyclic.frequency_Hz": frequency,
             "cyclic.max_cycles": max_cycles, "material.friction_deg": friction,
         })
@@ -245,17 +257,18 @@ class _DualReporter:
 @click.option("-o", "--output", required=True, type=click.Path(), help="run directory")
 @click.option("--config", "config_file", type=click.Path(), help="TOML file with any parameter")
 @click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE", help="override a key")
+@click.option("--effect", "effects", multiple=True, metavar="NAME[:PARAM=VALUE,...]", help=EFFECT_HELP)
 @click.option("--force", is_flag=True, help="replace an existing run directory")
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
 @click.option("-q", "--quiet", is_flag=True, help="no progress on stderr")
-def monotonic(specimen, strain, rate, drained, friction, output, config_file, sets, force, fmt,
-              quiet):
+def monotonic(specimen, strain, rate, drained, friction, output, config_file, sets, effects, force,
+              fmt, quiet):
     """Monotonic triaxial compression: undrained (constant volume) or --drained."""
     from . import api
     from .progress import Reporter
 
     base = _guard(_specimen_config, specimen)
-    cfg = _guard(_config, config_file, sets, base=base, **{
+    cfg = _guard(_config, config_file, (*sets, *_guard(_effect_sets, effects)), base=base, **{
         "monotonic.strain_pct": strain, "monotonic.rate_pct_s": rate,
         "monotonic.drained": drained, "material.friction_deg": friction,
     })

@@ -46,6 +46,12 @@ class Material:
     friction_deg: float = _f(17.0, "interparticle friction angle of the tests", 0, 89)
     density_kg_m3: float = _f(1.0e12, "particle density (scaled for quasi-static runs)", 0, None, True)
     damping: float = _f(0.2, "Cundall local damping coefficient", 0, 0.99)
+    stiffness_exponent: float = _f(0.0, "alpha: pressure-dependent contact stiffness k = kn (delta/delta_ref)^alpha, "
+                                        "Fn = k delta/(1+alpha); 0: linear law, 0.5: Hertz-Mindlin", 0, 1)
+    stiffness_reference_kPa: float = _f(100.0, "p_ref: where the pressure-dependent stiffness equals the linear "
+                                               "law's, delta_ref = (1+alpha) p_ref (Ri+Rj)^2 / kn", 0, None, True)
+    restitution: float = _f(1.0, "coefficient of restitution of a viscous normal dashpot beside the local "
+                                 "damping; 1: no dashpot", 0.14, 1)
 
 
 @dataclass
@@ -62,6 +68,10 @@ class Sample:
     gas_cell_mm: float = _f(40.0, "side of the cube holding the initial gas of particles", 0, None, True)
     compaction_friction_deg: float = _f(30.0, "friction angle during isotropic compression", 0, 89)
     void_ratio_tolerance: float = _f(0.003, "accepted |e - target|", 0, None, True)
+    k0: float = _f(1.0, "anisotropic (K0) consolidation: sigma_xx = sigma_yy = k0 sigma_zz at the mean stress "
+                        "pressure_kPa during compression and friction reduction; 1: isotropic", 0, 5, True)
+    k0_unload: bool = _f(False, "after K0 consolidation return to the isotropic pressure before the test, so that "
+                                "only the fabric differs")
 
 
 @dataclass
@@ -96,6 +106,12 @@ class Cyclic:
     delta_f: float = _f(0.1, "liquefaction onset: q_max(N) <= delta_f q_max(1)", 0, 1, True)
     samples_per_cycle: int = _f(400, "recorded states per cycle (cycle figures)", 20, None)
     timeseries_per_cycle: int = _f(100, "rows per cycle kept in timeseries.csv", 4, None)
+    fluid_compliance_per_Pa: float = _f(0.0, "undrained with a compressible pore fluid: eps_v = C (p0 - p'); "
+                                             "0: constant volume", 0, None)
+    saturation: float = _f(1.0, "degree of saturation S: adds C = (1-S)(1/p_abs - 1/K_w) (Wood's mixture less "
+                                "the water's own compliance); 1: fully saturated", 0, 1, True)
+    pore_pressure_kPa: float = _f(200.0, "absolute pore pressure p_abs of the gas phase (atmosphere + back "
+                                         "pressure)", 0, None, True)
 
 
 @dataclass
@@ -107,6 +123,12 @@ class Monotonic:
                            0, None, True)
     drained: bool = _f(False, "lateral stresses held at the confining pressure instead of constant volume")
     samples: int = _f(2000, "recorded states over the test", 20, None)
+    fluid_compliance_per_Pa: float = _f(0.0, "undrained with a compressible pore fluid: eps_v = C (p0 - p'); "
+                                             "0: constant volume", 0, None)
+    saturation: float = _f(1.0, "degree of saturation S: adds C = (1-S)(1/p_abs - 1/K_w) (Wood's mixture less "
+                                "the water's own compliance); 1: fully saturated", 0, 1, True)
+    pore_pressure_kPa: float = _f(200.0, "absolute pore pressure p_abs of the gas phase (atmosphere + back "
+                                         "pressure)", 0, None, True)
 
 
 SECTIONS: dict[str, type] = {"material": Material, "sample": Sample, "numerics": Numerics,

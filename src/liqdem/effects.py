@@ -333,3 +333,5 @@ register(Effect(
     rises="theta grows with N_U (long tests degrade more linearly)",
     falls="theta falls as N_U grows (long tests hold their strength, then collapse)",
 ))
+
+from . import dem_effects as _dem_effects  # noqa: E402, F401, I001  (registers the DEM-level effects)

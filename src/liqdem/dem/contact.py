@@ -11,6 +11,27 @@ incremental form, with the stiffnesses of ``Ip2_CohFrictMat_CohFrictMat_CohFrict
 * twisting: incremental, ``ktw = alpha_tw ks Ri Rj``, capped at ``eta_tw min(Ri, Rj) Fn`` when
   ``eta_tw >= 0`` (``eta_tw < 0``: elastic, no limit, YADE's default).
 
+Two switchable extensions, in :func:`hertz_dashpot_law` (the same tangential part); the loop is
+compiled for the one law a run uses (:func:`law_parameters`), so while both are absent the code is
+the linear law's, bit for bit:
+
+* pressure-dependent (Hertz–Mindlin-like) stiffness, exponent ``alpha`` (0: linear, 0.5: Hertz):
+  the tangent stiffness ``k = kn (delta / delta_ref)^alpha`` and the normal force its integral,
+  ``Fn = k delta / (1 + alpha)``, so the normal spring stores ``k delta^2 / ((1+alpha)(2+alpha))``
+  and conserves energy. The reference overlap is the one at which the contact carries the reference
+  force ``F_ref = p_ref (Ri + Rj)^2`` (about the mean contact force of a packing at the reference
+  pressure ``p_ref``) with exactly the linear law's stiffness: ``delta_ref = (1 + alpha) F_ref / kn``.
+  A specimen at ``p_ref`` therefore has about the linear law's stiffness, and the stiffness grows
+  as ``p^(alpha/(1+alpha))`` (``p^(1/3)`` for Hertz). Shear, rolling and twisting use the current
+  tangent stiffness: ``ks = nu k`` (incremental, as in YADE's Hertz–Mindlin).
+* a viscous normal dashpot ``Fd = -c vn``, ``c = 2 beta sqrt(m* k)`` with ``m* = mi mj/(mi + mj)``
+  from the particle density and the damping ratio ``beta`` from a coefficient of restitution
+  ``e``: the total normal force is never tensile, so the contact ends when the force reaches zero
+  and ``beta`` is the one that gives ``e`` exactly for the linear law with that cut-off
+  (:func:`damping_ratio`; without the cut-off it would be ``-ln e / sqrt(pi^2 + ln^2 e)``), about
+  ``e`` for the Hertz-like law. The Coulomb, rolling and twisting limits use the elastic normal
+  force.
+
 Geometry: ``d = x_j + H n - x_i`` from i to j, ``normal = d / |d|``; the relative velocity at the
 contact is that of YADE's ``ScGeom`` with ``avoidGranularRatcheting`` (lever arms Ri, Rj). The law
 never sees the cell: the loop hands it the branch vector and the affine relative velocity L d.
@@ -27,12 +48,71 @@ from ._jit import jit
 from .neighbours import H_FS, H_MR, H_MT, H_N, PAIR_BLOCK
 
 # material parameter vector layout
-M_YOUNG, M_NU, M_ALPHA_R, M_ALPHA_TW, M_TAN_PHI, M_ETA_R, M_ETA_TW, M_ROLLING, M_TWISTING = range(9)
-N_MATERIAL = 9
+(M_YOUNG, M_NU, M_ALPHA_R, M_ALPHA_TW, M_TAN_PHI, M_ETA_R, M_ETA_TW, M_ROLLING, M_TWISTING,
+ M_EXPONENT, M_P_REF, M_BETA, M_DENSITY) = range(13)
+N_MATERIAL = 13
+# the values that mean "absent" of the entries added after the first nine (older saved states
+# hold only those nine): linear stiffness, p_ref 100 kPa, no dashpot, density unknown
+MATERIAL_TAIL = (0.0, 1.0e5, 0.0, 0.0)
 
 
-def material_vector(young, nu, alpha_r, alpha_tw, friction_deg, eta_r, eta_tw, rolling=True, twisting=True):
-    """Pack the contact parameters for the kernels (angles in degrees, SI otherwise)."""
+def restitution_of(beta: float) -> float:
+    """The coefficient of restitution of a linear spring-dashpot of damping ratio ``beta`` < 1
+    whose total force never pulls: the contact ends when the force, not the overlap, reaches zero
+    (Schwager & Poeschel 2007), e = exp(-beta / s (pi - atan2(2 beta s, 1 - 2 beta^2))),
+    s = sqrt(1 - beta^2). Without the cut-off it would be exp(-beta pi / s)."""
+    b = float(beta)
+    if not 0.0 <= b < 1.0:
+        raise ValueError(f"damping ratio {b!r}: allowed >= 0 and < 1")
+    sq = math.sqrt(1.0 - b * b)
+    return math.exp(-b / sq * (math.pi - math.atan2(2.0 * b * sq, 1.0 - 2.0 * b * b)))
+
+
+RESTITUTION_MIN = 0.14  # about exp(-2), the restitution of the critically damped contact
+
+
+def damping_ratio(restitution: float) -> float:
+    """The damping ratio beta of the dashpot ``c = 2 beta sqrt(m* k)`` that gives the coefficient
+    of restitution e of a linear contact with the no-tension cut-off (:func:`restitution_of`
+    inverted; e = 1: 0). The formula without the cut-off, -ln e / sqrt(pi^2 + ln^2 e), gives a
+    beta 5 % smaller at e = 0.8 and 16 % smaller at e = 0.5, and contacts that bounce back at
+    e = 0.81 and 0.55 instead."""
+    e = float(restitution)
+    if not RESTITUTION_MIN <= e <= 1.0:
+        raise ValueError(f"restitution {e!r}: allowed >= {RESTITUTION_MIN:g} and <= 1")
+    if e == 1.0:
+        return 0.0
+    lo, hi = 0.0, 1.0 - 1e-15
+    for _ in range(200):  # bisection: restitution_of falls monotonically with beta
+        mid = 0.5 * (lo + hi)
+        if restitution_of(mid) > e:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-15:
+            break
+    return 0.5 * (lo + hi)
+
+
+def complete_material(mat) -> np.ndarray:
+    """A material vector of the current layout: an older, shorter one padded with "absent"."""
+    m = np.asarray(mat, dtype=float)
+    if m.shape[0] >= N_MATERIAL:
+        return m.copy()
+    out = np.empty(N_MATERIAL)
+    out[: m.shape[0]] = m
+    out[m.shape[0]:] = MATERIAL_TAIL[m.shape[0] - 9:]
+    return out
+
+
+def material_vector(young, nu, alpha_r, alpha_tw, friction_deg, eta_r, eta_tw, rolling=True, twisting=True,
+                    stiffness_exponent=0.0, reference_pressure=1.0e5, restitution=1.0, density=0.0):
+    """Pack the contact parameters for the kernels (angles in degrees, SI otherwise).
+
+    ``stiffness_exponent`` alpha and ``reference_pressure`` p_ref (Pa): the pressure-dependent
+    stiffness (alpha = 0: the linear law); ``restitution`` e (1: no dashpot) with the particle
+    ``density`` (kg/m3) that gives the dashpot's masses.
+    """
     m = np.zeros(N_MATERIAL)
     m[M_YOUNG] = young
     m[M_NU] = nu
@@ -43,6 +123,12 @@ def material_vector(young, nu, alpha_r, alpha_tw, friction_deg, eta_r, eta_tw, r
     m[M_ETA_TW] = eta_tw
     m[M_ROLLING] = 1.0 if rolling else 0.0
     m[M_TWISTING] = 1.0 if twisting else 0.0
+    m[M_EXPONENT] = stiffness_exponent
+    m[M_P_REF] = reference_pressure
+    m[M_BETA] = damping_ratio(restitution)
+    m[M_DENSITY] = density
+    if m[M_BETA] > 0.0 and not density > 0.0:
+        raise ValueError("a dashpot (restitution < 1) needs the particle density")
     return m
 
 
@@ -65,19 +151,10 @@ def _rotate(h, p, o, ax0, ax1, ax2, tw0, tw1, tw2):
 
 
 @jit(inline="always")
-def linear_rolling_law(h, p, ri, rj, overlap, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n,
-                       dt, young, nu, alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting):
-    """One contact: update its history row ``h[p]`` and return the force and moment on j.
-
-    Inputs: radii, overlap (> 0), unit normal (i to j), tangential relative velocity of j with
-    respect to i at the contact, relative angular velocity w_j - w_i, the spin (w_i + w_j).n,
-    the time step and the material scalars. Returns (fx, fy, fz, mx, my, mz, kn): the force on j
-    (the opposite acts on i), the rolling + twisting moment on j (the opposite acts on i) and the
-    normal stiffness.
-    """
-    kn = 2.0 * young * ri * rj / (ri + rj)
-    ks = nu * kn
-    fn = kn * overlap
+def _tangential(h, p, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n, dt,
+                alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting):
+    """Shear force, rolling and twisting moments of one contact of normal force ``fn`` and shear
+    stiffness ``ks``: update the history row ``h[p]``, return (fs (3), moment on j (3))."""
     # rotate the stored vectors with the normal: axis o x n, and the twist about the normal
     o0, o1, o2 = h[p, H_N], h[p, H_N + 1], h[p, H_N + 2]
     ax0 = o1 * n2 - o2 * n1
@@ -140,6 +217,60 @@ def linear_rolling_law(h, p, ri, rj, overlap, n0, n1, n2, vt0, vt1, vt2, wr0, wr
         m0 += mt * n0
         m1 += mt * n1
         m2 += mt * n2
+    return f0, f1, f2, m0, m1, m2
+
+
+@jit(inline="always")
+def linear_rolling_law(h, p, ri, rj, overlap, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n,
+                       dt, young, nu, alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting):
+    """One contact of the paper's law: update its history row ``h[p]`` and return the force and
+    moment on j.
+
+    Inputs: radii, overlap (> 0), unit normal (i to j), tangential relative velocity of j with
+    respect to i at the contact, relative angular velocity w_j - w_i, the spin (w_i + w_j).n,
+    the time step and the material scalars. Returns (fx, fy, fz, mx, my, mz, kn): the force on j
+    (the opposite acts on i), the rolling + twisting moment on j (the opposite acts on i) and the
+    normal stiffness.
+    """
+    kn = 2.0 * young * ri * rj / (ri + rj)
+    ks = nu * kn
+    fn = kn * overlap
+    f0, f1, f2, m0, m1, m2 = _tangential(h, p, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2,
+                                         wr0, wr1, wr2, wsum_n, dt, alpha_r, alpha_tw, tan_phi,
+                                         eta_r, eta_tw, rolling, twisting)
+    return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, m0, m1, m2, kn
+
+
+@jit(inline="always")
+def hertz_dashpot_law(h, p, ri, rj, overlap, n0, n1, n2, vn, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n,
+                      dt, young, nu, alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting,
+                      exponent, p_ref, beta, density):
+    """The law with a pressure-dependent stiffness (``exponent`` alpha, ``p_ref``) and a normal
+    dashpot (``beta``, particle ``density``): the same inputs as :func:`linear_rolling_law` plus
+    the normal relative velocity ``vn`` (j from i, positive when separating); returns the same,
+    ``kn`` the tangent normal stiffness. With alpha = 0 and beta = 0 it is the linear law (to
+    rounding; the loop calls :func:`linear_rolling_law` then, so the paper's law stays bitwise
+    what it was).
+    """
+    kn = 2.0 * young * ri * rj / (ri + rj)
+    if exponent != 0.0:
+        rsum = ri + rj
+        delta_ref = (1.0 + exponent) * p_ref * rsum * rsum / kn
+        kn = kn * (overlap / delta_ref) ** exponent
+        fn = kn * overlap / (1.0 + exponent)
+    else:
+        fn = kn * overlap
+    ks = nu * kn
+    f0, f1, f2, m0, m1, m2 = _tangential(h, p, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2,
+                                         wr0, wr1, wr2, wsum_n, dt, alpha_r, alpha_tw, tan_phi,
+                                         eta_r, eta_tw, rolling, twisting)
+    if beta > 0.0:
+        mi = density * ri * ri * ri
+        mj = density * rj * rj * rj
+        mstar = (4.0 / 3.0 * math.pi) * mi * mj / (mi + mj)
+        fn = fn - 2.0 * beta * math.sqrt(mstar * kn) * vn
+        if fn < 0.0:
+            fn = 0.0
     return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, m0, m1, m2, kn
 
 
@@ -150,13 +281,35 @@ def _geometry_tuple(H, L):
 
 
 @jit(inline="always")
-def _law_tuple(mat):
+def _linear_law_tuple(mat):
     return (mat[M_YOUNG], mat[M_NU], mat[M_ALPHA_R], mat[M_ALPHA_TW], mat[M_TAN_PHI],
             mat[M_ETA_R], mat[M_ETA_TW], mat[M_ROLLING], mat[M_TWISTING])
 
 
 @jit(inline="always")
-def _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, dt):
+def _extra_tuple(mat):
+    return (mat[M_EXPONENT], mat[M_P_REF], mat[M_BETA], mat[M_DENSITY])
+
+
+@jit(inline="always")
+def _is_linear(mat):
+    return mat[M_EXPONENT] == 0.0 and mat[M_BETA] == 0.0
+
+
+def law_parameters(mat) -> tuple:
+    """(law, extra): the parameter tuples of the law a material vector asks for, for
+    :func:`contact_loop`. ``law`` holds the linear law's nine numbers; ``extra`` is None while the
+    stiffness exponent and the dashpot are absent, else (exponent, p_ref, beta, density). Numba
+    prunes the branch on ``extra is None`` when it compiles the loop, so the paper's law compiles
+    to exactly the code it had, and a run compiles only the law it uses."""
+    m = complete_material(mat)
+    law = tuple(float(x) for x in m[:9])
+    extra = None if (m[M_EXPONENT] == 0.0 and m[M_BETA] == 0.0) else tuple(float(x) for x in m[9:N_MATERIAL])
+    return law, extra
+
+
+@jit(inline="always")
+def _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, extra, dt):
     """The interaction of pair ``p``: geometry from the cell ``g`` (H and L, row-major), the
     relative motion, then the contact law. Returns (touching, force on j (3), torque on i (3),
     torque on j (3), branch vector (3), normal (3), kn); a pair that is not touching loses its
@@ -197,12 +350,21 @@ def _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, dt):
     v2 = u[j, 2] - u[i, 2] + g[15] * d0 + g[16] * d1 + g[17] * d2 + (c0 * n1 - c1 * n0)
     vn = v0 * n0 + v1 * n1 + v2 * n2
     wsum_n = (wi0 + wj0) * n0 + (wi1 + wj1) * n1 + (wi2 + wj2) * n2
-    fx, fy, fz, mx, my, mz, kn = linear_rolling_law(
-        hist, p, ri, rj, overlap, n0, n1, n2,
-        v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
-        wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
-        law[0], law[1], law[2], law[3], law[4], law[5], law[6], law[7] != 0.0, law[8] != 0.0,
-    )
+    if extra is None:  # pruned at compile time: one law per compiled loop
+        fx, fy, fz, mx, my, mz, kn = linear_rolling_law(
+            hist, p, ri, rj, overlap, n0, n1, n2,
+            v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
+            wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
+            law[0], law[1], law[2], law[3], law[4], law[5], law[6], law[7] != 0.0, law[8] != 0.0,
+        )
+    else:
+        fx, fy, fz, mx, my, mz, kn = hertz_dashpot_law(
+            hist, p, ri, rj, overlap, n0, n1, n2, vn,
+            v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
+            wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
+            law[0], law[1], law[2], law[3], law[4], law[5], law[6], law[7] != 0.0, law[8] != 0.0,
+            extra[0], extra[1], extra[2], extra[3],
+        )
     # torques of the force about each centre: lever arms to the middle of the overlap
     li = ri - 0.5 * overlap
     lj = rj - 0.5 * overlap
@@ -221,13 +383,24 @@ def contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force
     [9:12] the affine axial stiffness sums kn |d|^2 n_k^4, [12] the number of contacts,
     [13] the sum of contact force magnitudes. Serial: each pair adds to both particles.
     """
+    if _is_linear(mat):
+        contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat), None,
+                     dt, force, torque, sums)
+    else:
+        contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat),
+                     _extra_tuple(mat), dt, force, torque, sums)
+
+
+@jit
+def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force, torque, sums):
+    """:func:`contact_forces` with the law's parameters as tuples (:func:`law_parameters`),
+    compiled for one law."""
     n = s.shape[0]
     for i in range(n):
         for k in range(3):
             force[i, k] = 0.0
             torque[i, k] = 0.0
     g = _geometry_tuple(H, L)
-    law = _law_tuple(mat)
     # local accumulators (not the output array) so they stay in registers
     s_xx = s_xy = s_xz = s_yx = s_yy = s_yz = s_zx = s_zy = s_zz = 0.0
     k_x = k_y = k_z = 0.0
@@ -235,7 +408,7 @@ def contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force
     fsum = 0.0
     for p in range(npairs):
         (touch, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
-         d0, d1, d2, n0, n1, n2, kn) = _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, dt)
+         d0, d1, d2, n0, n1, n2, kn) = _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, extra, dt)
         if not touch:
             continue
         i = pi[p]
@@ -274,7 +447,7 @@ def contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force
     sums[13] = fsum
 
 
-@jit(parallel=True)
+@jit
 def contact_forces_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force,
                             torque, sums, start, jstart, jpairs, pair_out, block_sums):
     """The same as :func:`contact_forces`, on all threads, with results independent of the
@@ -283,14 +456,26 @@ def contact_forces_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, 
     pass 2 gathers every particle's force in a fixed order (its pairs as i, then as j, via the
     ``jstart``/``jpairs`` index); the block sums are added in order.
     """
+    if _is_linear(mat):
+        contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat),
+                              None, dt, force, torque, sums, start, jstart, jpairs, pair_out, block_sums)
+    else:
+        contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat),
+                              _extra_tuple(mat), dt, force, torque, sums, start, jstart, jpairs, pair_out,
+                              block_sums)
+
+
+@jit(parallel=True)
+def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force,
+                          torque, sums, start, jstart, jpairs, pair_out, block_sums):
+    """:func:`contact_forces_parallel` with the law's parameters as tuples, compiled for one law."""
     g = _geometry_tuple(H, L)
-    law = _law_tuple(mat)
     nblocks = (npairs + PAIR_BLOCK - 1) // PAIR_BLOCK
     for b in numba.prange(nblocks):
         acc = np.zeros(14)
         for p in range(b * PAIR_BLOCK, min(npairs, (b + 1) * PAIR_BLOCK)):
             (touch, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
-             d0, d1, d2, n0, n1, n2, kn) = _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, dt)
+             d0, d1, d2, n0, n1, n2, kn) = _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, extra, dt)
             pair_out[p, 0] = fx
             pair_out[p, 1] = fy
             pair_out[p, 2] = fz
@@ -350,7 +535,8 @@ def contact_forces_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, 
 
 @jit
 def contact_energy(s, r, H, pi, pj, shift, hist, npairs, mat):
-    """Elastic energy stored in the contacts: normal, shear, rolling, twisting springs."""
+    """Elastic energy stored in the contacts: normal, shear, rolling, twisting springs (the
+    tangential springs at the current tangent stiffness)."""
     e = 0.0
     for p in range(npairs):
         i = pi[p]
@@ -368,9 +554,15 @@ def contact_energy(s, r, H, pi, pj, shift, hist, npairs, mat):
         if overlap <= 0.0:
             continue
         kn = 2.0 * mat[M_YOUNG] * ri * rj / (ri + rj)
+        alpha = mat[M_EXPONENT]
+        if alpha != 0.0:
+            delta_ref = (1.0 + alpha) * mat[M_P_REF] * (ri + rj) ** 2 / kn
+            kn = kn * (overlap / delta_ref) ** alpha  # tangent stiffness
+            e += kn * overlap * overlap / ((1.0 + alpha) * (2.0 + alpha))
+        else:
+            e += 0.5 * kn * overlap * overlap
         ks = mat[M_NU] * kn
         h = hist[p]
-        e += 0.5 * kn * overlap * overlap
         if ks > 0.0:
             e += 0.5 * (h[0] ** 2 + h[1] ** 2 + h[2] ** 2) / ks
             kr = mat[M_ALPHA_R] * ks * ri * rj

@@ -1,7 +1,8 @@
 """The time-step loop: one compiled chunk of many steps, and the Python object that drives it.
 
 Stage order of a step (fixed, in :func:`run_steps`): contact loop (forces, torques, stress,
-stiffness) -> cell controller (velocity gradient from the stress or the strain schedule) ->
+stiffness) -> cell controller (velocity gradient from the stress or the strain schedule, or the
+volume a compressible pore fluid allows) ->
 leapfrog (damping, velocities, reduced positions) -> cell update ``H <- exp(L dt) H`` -> Verlet
 validity check. A chunk returns early when the neighbour list must be rebuilt or the state is
 no longer finite; :class:`System` rebuilds and continues.
@@ -15,15 +16,29 @@ import numpy as np
 
 from ._jit import jit
 from .cell import advance_cell, det3, inverse3
-from .contact import M_TAN_PHI, contact_forces, contact_forces_parallel
+from .contact import (
+    M_DENSITY,
+    M_TAN_PHI,
+    N_MATERIAL,
+    complete_material,
+    contact_loop,
+    contact_loop_parallel,
+    law_parameters,
+)
 from .integrate import leapfrog, leapfrog_parallel, mean_resultant
 from .neighbours import PairList, list_is_valid
 
-# controller vector layout: per axis a mode (strain rate or stress target); rates are
-# compression-positive, rate_k(t) = RATE_k + AMP_k cos(OMEGA (t - T0)); stresses in Pa.
+# controller vector layout: per axis a mode (strain rate, stress target or pore-fluid volume);
+# rates are compression-positive, rate_k(t) = RATE_k + AMP_k cos(OMEGA (t - T0)); stresses in Pa.
+# FLUID axes share equally the volume change that a pore fluid of compliance COMPLIANCE (1/Pa)
+# allows: eps_v = -ln(V / V0) = COMPLIANCE (P0 - p'), with LNV0 = ln V0 (see fluid_control).
 C_MODE, C_RATE, C_AMP, C_OMEGA, C_T0, C_TARGET, C_GAIN, C_MAXRATE = 0, 3, 6, 9, 10, 11, 14, 15
-N_CONTROL = 16
-STRAIN, STRESS = 0.0, 1.0
+C_COMPLIANCE, C_P0, C_LNV0 = 16, 17, 18
+N_CONTROL = 19
+STRAIN, STRESS, FLUID = 0.0, 1.0, 2.0
+# affine bulk stiffness from the axial ones, sum_k kn |d|^2 n_k^4: an isotropic fabric has
+# <sum_k n_k^4> = 3/5, and K = sum kn |d|^2 / (9 V)
+BULK_FROM_AXIAL = 5.0 / 27.0
 
 # rows of the sample table written by the chunk
 SAMPLE_FIELDS = (
@@ -63,11 +78,53 @@ def stress_control(target, max_rate, gain=0.1, axes=(True, True, True), rate=(0.
     return c
 
 
+def fluid_control(compliance, p0, volume0, axes=(True, True, False), rate=(0.0, 0.0, 0.0),
+                  amplitude=(0.0, 0.0, 0.0), omega=0.0, t0=0.0):
+    """Undrained with a compressible pore fluid: the axes flagged in ``axes`` change the volume
+    so that the compression-positive volumetric strain ``eps_v = -ln(V / volume0)`` follows
+    ``compliance (p0 - p')`` (1/Pa, Pa; p' the mean stress of the skeleton), all by the same
+    strain rate; the others follow ``rate + amplitude cos(omega (t - t0))``.
+
+    The excess pore pressure is ``du = p0 - p'`` (the total mean stress held at ``p0``), and the
+    pore fluid of bulk modulus ``K_f = 1 / compliance`` gives ``dV / V = -du / K_f``. Each step
+    solves that for the next volume by one Newton step with the cell's affine bulk stiffness, so
+    the record meets it up to the change of p' within one step. ``compliance = 0``: constant volume.
+    """
+    c = strain_control(rate=rate, amplitude=amplitude, omega=omega, t0=t0)
+    for k in range(3):
+        if axes[k]:
+            c[C_MODE + k] = FLUID
+    c[C_COMPLIANCE] = compliance
+    c[C_P0] = p0
+    c[C_LNV0] = math.log(volume0)
+    return c
+
+
+@jit
+def _fluid_volume(L, ctrl, sums, vol, dt, fixed, nfluid):
+    """The strain rate of the FLUID axes: one Newton step towards eps_v = C (p0 - p')."""
+    c = ctrl[C_COMPLIANCE]
+    p = (sums[0] + sums[4] + sums[8]) / (3.0 * vol)
+    eps_v = ctrl[C_LNV0] - math.log(vol)
+    bulk = BULK_FROM_AXIAL * (sums[9] + sums[10] + sums[11]) / vol
+    step = (c * (ctrl[C_P0] - p) - eps_v) / (1.0 + c * bulk)
+    rate = (step / dt - fixed) / nfluid
+    for k in range(3):
+        if ctrl[C_MODE + k] == FLUID:
+            L[k, k] = -rate
+
+
 @jit
 def _control(L, ctrl, sums, vol, t, dt):
+    nfluid = 0
+    fixed = 0.0
     for k in range(3):
-        if ctrl[C_MODE + k] == STRAIN:
+        mode = ctrl[C_MODE + k]
+        if mode == STRAIN:
             rate = ctrl[C_RATE + k] + ctrl[C_AMP + k] * math.cos(ctrl[C_OMEGA] * (t + 0.5 * dt - ctrl[C_T0]))
+        elif mode == FLUID:
+            nfluid += 1
+            continue
         else:
             err = ctrl[C_TARGET + k] - sums[4 * k] / vol
             stiff = sums[9 + k] / vol
@@ -78,14 +135,20 @@ def _control(L, ctrl, sums, vol, t, dt):
                 rate = maxr if err > 0.0 else -maxr
             rate = min(max(rate, -maxr), maxr)
         L[k, k] = -rate
+        fixed += rate
+    if nfluid > 0:
+        _fluid_volume(L, ctrl, sums, vol, dt, fixed, nfluid)
 
 
 @jit
 def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs,
-              s_ref, H_ref_inv, skin, rmax, mat, damping, ctrl, nsteps, sample_every,
+              s_ref, H_ref_inv, skin, rmax, law, extra, damping, ctrl, nsteps, sample_every,
               samples, force, torque, sums, parallel, start, jstart, jpairs, pair_out,
               block_sums):
     """Run up to ``nsteps`` steps; return (steps done, status, samples written).
+
+    ``law, extra`` are the contact law's parameter tuples (:func:`liqdem.dem.contact.law_parameters`):
+    the chunk is compiled for the one law they name.
 
     ``clock`` = [t, dt, step counter]; a sample row is written every ``sample_every`` steps of the
     global counter (SAMPLE_FIELDS). ``parallel`` selects the threaded kernels, whose results do
@@ -97,12 +160,12 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs
     for step in range(nsteps):
         t = clock[0]
         if parallel:
-            contact_forces_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt,
-                                    force, torque, sums, start, jstart, jpairs, pair_out,
-                                    block_sums)
+            contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt,
+                                  force, torque, sums, start, jstart, jpairs, pair_out,
+                                  block_sums)
         else:
-            contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force,
-                           torque, sums)
+            contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force,
+                         torque, sums)
         vol = det3(H)
         _control(L, ctrl, sums, vol, t, dt)
         if sample_every > 0 and int(clock[2]) % sample_every == 0:
@@ -161,8 +224,9 @@ class System:
         self.u = np.zeros((n, 3))
         self.w = np.zeros((n, 3))
         self.L = np.zeros((3, 3))
-        self.mat = np.asarray(mat, dtype=float).copy()
         self.density = float(density)
+        self.mat = complete_material(mat)
+        self.mat[M_DENSITY] = self.density
         mass = density * 4.0 / 3.0 * np.pi * self.r**3
         self.inv_m = 1.0 / mass
         self.inv_I = 1.0 / (0.4 * mass * self.r**2)
@@ -208,14 +272,16 @@ class System:
         """Advance ``nsteps`` steps under the controller ``ctrl``; return the sample table."""
         expected = nsteps // sample_every + 2 if sample_every > 0 else 0
         samples = np.zeros((max(expected, 1), N_SAMPLE))
+        self._sync_material()
         out = []
         left = int(nsteps)
         p = self.pairs
+        law, extra = law_parameters(self.mat)
         while left > 0:
             done, status, k = run_steps(
                 self.s, self.u, self.w, self.r, self.inv_m, self.inv_I, self.H, self.L,
                 self.clock, p.pi, p.pj, p.shift, p.hist, p.count, p.s_ref, p.H_ref_inv,
-                self.skin, self.rmax, self.mat, self.damping, ctrl, left, int(sample_every),
+                self.skin, self.rmax, law, extra, self.damping, ctrl, left, int(sample_every),
                 samples, self.force, self.torque, self.sums, self.parallel, p.start,
                 p.jstart, p.jpairs, p.pair_out, p.block_sums,
             )
@@ -232,8 +298,10 @@ class System:
         """Stress, contacts and unbalanced force of the current state, without advancing it."""
         p = self.pairs
         hist = p.hist.copy()
-        contact_forces(self.s, self.u, self.w, self.r, self.H, self.L, p.pi, p.pj, p.shift,
-                       hist, p.count, self.mat, 0.0, self.force, self.torque, self.sums)
+        self._sync_material()
+        contact_loop(self.s, self.u, self.w, self.r, self.H, self.L, p.pi, p.pj, p.shift,
+                     hist, p.count, *law_parameters(self.mat), 0.0, self.force, self.torque,
+                     self.sums)
         vol = self.volume
         sig = self.sums[:9].reshape(3, 3) / vol
         sig = 0.5 * (sig + sig.T)
@@ -261,8 +329,10 @@ class System:
 
     def restore(self, snap: dict) -> None:
         """Return to a state taken by :meth:`snapshot` (or loaded from a restart file)."""
-        for name in ("s", "u", "w", "H", "L", "clock", "mat"):
+        for name in ("s", "u", "w", "H", "L", "clock"):
             getattr(self, name)[...] = snap[name]
+        self.mat = complete_material(snap["mat"])
+        self.mat[M_DENSITY] = self.density
         p = self.pairs
         count = int(snap["pi"].shape[0])
         p._allocate(max(p.capacity, count, 64))
@@ -275,6 +345,13 @@ class System:
         p.H_ref_inv = np.array(snap["H_ref_inv"], dtype=float)
         p.count = count
         p._index()
+
+    def _sync_material(self) -> None:
+        """The material vector in the current layout, with the particles' density (the dashpot's
+        masses must be the integrator's, whoever replaced ``mat``)."""
+        if self.mat.shape[0] != N_MATERIAL:
+            self.mat = complete_material(self.mat)
+        self.mat[M_DENSITY] = self.density
 
     def set_friction(self, friction_deg: float) -> None:
         """Change the friction angle of the material and of every existing contact."""

@@ -5,6 +5,12 @@ compression to the confining pressure with a high (compaction) friction; frictio
 steps at constant pressure, re-equilibrating after each, until the void ratio reaches its target;
 then the test friction. A friction step that overshoots the target is undone (the state before it
 is restored) and retried with half the step, so the target is approached from above.
+
+Anisotropic (K0) consolidation (``sample.k0 != 1``): compression and friction reduction hold
+``sigma_xx = sigma_yy = k0 sigma_zz`` at the mean stress p0 (``sigma_zz = 3 p0 / (1 + 2 k0)``);
+with ``sample.k0_unload`` the specimen is then servoed back to the isotropic p0 (at the friction
+reached) before the test friction is set, so that it differs from an isotropic one by its
+fabric only. The contact-normal fabric of the final state is recorded (``info["fabric"]``).
 """
 
 from __future__ import annotations
@@ -18,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from ..config import Config, ConfigError
-from ..dem import System, material_vector, stress_control
-from ..dem.engine import C_MAXRATE
+from ..dem import System, fabric_record, material_vector, stress_control
+from ..dem.engine import C_MAXRATE, C_TARGET
 from ..dem.neighbours import morton_order, random_gas
 from ..psd import Grading, ottawa_f65, read_grading, specimen_statistics
 
@@ -46,7 +52,20 @@ def build_material(cfg: Config, friction_deg: float | None = None) -> np.ndarray
         m.young_Pa, m.stiffness_ratio, m.rolling_stiffness, m.twisting_stiffness,
         m.friction_deg if friction_deg is None else friction_deg, m.rolling_limit,
         m.twisting_limit, rolling=m.rolling, twisting=m.twisting,
+        stiffness_exponent=m.stiffness_exponent, reference_pressure=m.stiffness_reference_kPa * 1e3,
+        restitution=m.restitution, density=m.density_kg_m3,
     )
+
+
+def consolidation_target(cfg: Config):
+    """The normal stresses (Pa) of consolidation: p0 (a scalar) if isotropic, else
+    (k0 sigma_zz, k0 sigma_zz, sigma_zz) with mean p0."""
+    p0 = cfg.sample.pressure_kPa * 1e3
+    k0 = cfg.sample.k0
+    if k0 == 1.0:
+        return p0
+    szz = 3.0 * p0 / (1.0 + 2.0 * k0)
+    return np.array([k0 * szz, k0 * szz, szz])
 
 
 def configure_threads(cfg: Config) -> None:
@@ -84,10 +103,16 @@ def _state(system: System) -> dict:
             "contacts": m["contacts"]}
 
 
-def equilibrate(system: System, ctrl: np.ndarray, target: float, cfg: Config, d50_m: float,
+def equilibrate(system: System, ctrl: np.ndarray, target, cfg: Config, d50_m: float,
                 stage: str, progress: Progress | None, chunk: int = 1000) -> dict:
-    """Servo to ``target`` (Pa) until stresses and unbalanced force meet the tolerances."""
+    """Servo to ``target`` (Pa: one pressure, or the three normal stresses) until stresses and
+    unbalanced force meet the tolerances."""
     num = cfg.numerics
+    if np.ndim(target):
+        target = np.asarray(target, dtype=float)
+        p_target = float(target.mean())
+    else:
+        p_target = target
     gas_rate = num.gas_strain_per_step / system.dt
     rho = cfg.material.density_kg_m3
     steps = 0
@@ -97,10 +122,10 @@ def equilibrate(system: System, ctrl: np.ndarray, target: float, cfg: Config, d5
         # strain-rate cap: fast while the particles hardly touch, then the rate whose inertial
         # number at the target pressure is compression_inertial_number (a rate scaled on the
         # momentary pressure would crawl through the dilute stage, where p is tiny)
-        if p < 0.01 * target:
+        if p < 0.01 * p_target:
             ctrl[C_MAXRATE] = gas_rate
         else:
-            quasi_static = num.compression_inertial_number / (d50_m * math.sqrt(rho / target))
+            quasi_static = num.compression_inertial_number / (d50_m * math.sqrt(rho / p_target))
             ctrl[C_MAXRATE] = min(gas_rate, quasi_static)
         ok_stress = np.all(np.abs(st["sigma"] / target - 1.0) < num.stress_tolerance)
         if ok_stress and st["unbalanced"] < num.unbalanced_tolerance:
@@ -115,6 +140,26 @@ def equilibrate(system: System, ctrl: np.ndarray, target: float, cfg: Config, d5
         steps += chunk
         if progress:
             progress(stage, {**st, "steps": system.steps})
+
+
+def reconsolidate(system: System, cfg: Config, progress: Progress | None = None) -> dict:
+    """Servo a prepared specimen back to its consolidation stresses (``cfg.sample``: p0, K0 and
+    whether it was unloaded) at its current material, and return the state reached.
+
+    A test that changes the normal contact law of a specimen (``material.young_Pa``,
+    ``material.stiffness_exponent``, ``material.stiffness_reference_kPa``) changes the forces at
+    the existing overlaps, so the specimen starts at another pressure (a Hertz-like law at
+    alpha = 0.5 put on a linear 100 kPa specimen gives about 80 kPa); this brings it back to p0
+    first (its void ratio moves a little). Friction, rolling, twisting and the dashpot leave the
+    forces of a specimen at rest as they are and need no reconsolidation.
+    """
+    sc = cfg.sample
+    p0 = sc.pressure_kPa * 1e3
+    target = p0 if (sc.k0 != 1.0 and sc.k0_unload) else consolidation_target(cfg)
+    d50 = specimen_statistics(2e3 * system.r)["D50_mm"] * 1e-3
+    ctrl = stress_control(target, max_rate=cfg.numerics.gas_strain_per_step / system.dt,
+                          gain=cfg.numerics.servo_gain)
+    return equilibrate(system, ctrl, target, cfg, d50, "reconsolidation", progress)
 
 
 def draw_specimen(cfg: Config) -> tuple[np.ndarray, np.random.Generator]:
@@ -148,10 +193,11 @@ def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
     system = build_system(cfg, radii, H, s, friction_deg=sc.compaction_friction_deg)
     d50 = specimen_statistics(diameters)["D50_mm"] * 1e-3
     p0 = sc.pressure_kPa * 1e3
-    ctrl = stress_control(p0, max_rate=cfg.numerics.gas_strain_per_step / system.dt,
+    consolidation = consolidation_target(cfg)
+    ctrl = stress_control(consolidation, max_rate=cfg.numerics.gas_strain_per_step / system.dt,
                           gain=cfg.numerics.servo_gain)
 
-    st = equilibrate(system, ctrl, p0, cfg, d50, "compression", progress)
+    st = equilibrate(system, ctrl, consolidation, cfg, d50, "compression", progress)
     stages = [{"stage": "compression", "friction_deg": sc.compaction_friction_deg,
                "void_ratio": st["e"], "steps": system.steps}]
     target, tol = sc.void_ratio, sc.void_ratio_tolerance
@@ -184,7 +230,8 @@ def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
             trial = max(phi - step, 0.0)
             system.set_friction(trial)
             system.run(cfg.numerics.friction_stage_steps, ctrl)  # let the packing respond
-            st_new = equilibrate(system, ctrl, p0, cfg, d50, f"friction {trial:.2f} deg", progress)
+            st_new = equilibrate(system, ctrl, consolidation, cfg, d50, f"friction {trial:.2f} deg",
+                                 progress)
             if st_new["e"] >= target - tol:
                 break
             if step < 1e-3:
@@ -199,9 +246,17 @@ def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
         stages.append({"stage": "friction", "friction_deg": phi, "void_ratio": st["e"],
                        "steps": system.steps})
 
+    e_reduced = st["e"]
+    test_target = consolidation
+    if sc.k0 != 1.0 and sc.k0_unload:
+        ctrl[C_TARGET:C_TARGET + 3] = p0
+        test_target = p0
+        st = equilibrate(system, ctrl, p0, cfg, d50, "isotropic unloading", progress)
+        stages.append({"stage": "isotropic unloading", "friction_deg": phi, "void_ratio": st["e"],
+                       "steps": system.steps})
     test_phi = cfg.material.friction_deg
     system.set_friction(test_phi)
-    st = equilibrate(system, ctrl, p0, cfg, d50, f"test friction {test_phi:g} deg", progress)
+    st = equilibrate(system, ctrl, test_target, cfg, d50, f"test friction {test_phi:g} deg", progress)
     stages.append({"stage": "test friction", "friction_deg": test_phi, "void_ratio": st["e"],
                    "steps": system.steps})
     wall = time.perf_counter() - t_start
@@ -220,12 +275,13 @@ def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
         "stages": stages,
         "grading": specimen_statistics(diameters),
         "grading_curve": grading.statistics(),
+        "fabric": fabric_record(system),
     }
     if abs(st["e"] - target) > tol:
         raise PreparationError(
             f"sample.void_ratio = {target:g}: missed; e = {st['e']:.4f} after the test friction "
             f"{test_phi:g} deg was set (friction reduction stopped at {phi:.3f} deg with "
-            f"e = {stages[-2]['void_ratio']:.4f}); allowed: a target the packing can hold at the "
+            f"e = {e_reduced:.4f}); allowed: a target the packing can hold at the "
             f"test friction, or a test friction at or above {phi:.3f} deg"
         )
     return PreparedSpecimen(system, diameters, info)

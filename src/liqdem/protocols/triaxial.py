@@ -1,6 +1,11 @@
 """Triaxial tests on a prepared specimen (paper, section 2.4).
 
 Undrained conditions are modelled by constant volume: eps_xx = eps_yy = -eps_zz / 2 (eq. 1).
+With a compressible pore fluid (partial saturation, ``fluid_compliance`` C > 0) the volume
+follows the fluid instead: dV / V = -du / K_f, i.e. the compression-positive volumetric strain
+eps_v = C du with C = 1 / K_f and the excess pore pressure du = p0 - p' (the total mean stress is
+taken as held at p0, the same reading of p' as r_u = 1 - p'/p0); eps_xx = eps_yy still, eps_zz
+as prescribed. See :func:`fluid_compliance` for C from a degree of saturation.
 Strains are compression-positive logarithmic strains of the cell, eps_kk = -ln(H_kk / H0_kk);
 stresses are compression-positive, p = tr(sigma)/3, q = sigma_zz - (sigma_xx + sigma_yy)/2.
 
@@ -21,10 +26,28 @@ from collections.abc import Callable
 import numpy as np
 import pandas as pd
 
-from ..dem import SAMPLE_FIELDS, System, inertial_number, strain_control, stress_control
+from ..dem import SAMPLE_FIELDS, System, fluid_control, inertial_number, strain_control, stress_control
 
 COL = {name: k for k, name in enumerate(SAMPLE_FIELDS)}
 TABLE_AMPLITUDES_PCT = (0.07, 0.075, 0.1, 0.2, 0.22, 0.3, 0.4)
+K_WATER_PA = 2.2e9  # bulk modulus of water
+
+
+def fluid_compliance(section) -> float:
+    """C = 1 / K_f (1/Pa) of the pore fluid of a test section (``cfg.cyclic`` or ``cfg.monotonic``).
+
+    ``fluid_compliance_per_Pa`` plus, for a degree of saturation S < 1, the gas of Wood's mixture
+    1/K_f = S/K_w + (1 - S)/p_abs (K_w = 2.2 GPa, p_abs = ``pore_pressure_kPa``, Boyle's gas at
+    constant p_abs) less the water's own 1/K_w: C = (1 - S)(1/p_abs - 1/K_w). The water itself is
+    taken as incompressible, as by the paper's constant volume (its 4.5e-10 /Pa would make
+    S = 1 differ from "absent"; add it through ``fluid_compliance_per_Pa`` if wanted), so C is 0
+    at S = 1 and grows continuously below. 0: constant volume.
+    """
+    c = float(section.fluid_compliance_per_Pa)
+    sat = float(section.saturation)
+    if sat < 1.0:
+        c += (1.0 - sat) * (1.0 / (section.pore_pressure_kPa * 1e3) - 1.0 / K_WATER_PA)
+    return c
 
 
 def observables(samples: np.ndarray, H0_diag: np.ndarray, volume0: float, solid_volume: float,
@@ -133,7 +156,8 @@ class CyclicTest(_Test):
     """Strain-controlled cyclic test at constant volume."""
 
     def __init__(self, system: System, amplitude_pct: float, frequency_hz: float,
-                 max_cycles: int, delta_f: float = 0.1, samples_per_cycle: int = 400):
+                 max_cycles: int, delta_f: float = 0.1, samples_per_cycle: int = 400,
+                 fluid_compliance: float = 0.0):
         steps_per_cycle = 1.0 / frequency_hz / system.dt
         super().__init__(system, max(1, int(steps_per_cycle / samples_per_cycle)))
         self.amplitude = amplitude_pct / 100.0
@@ -142,6 +166,14 @@ class CyclicTest(_Test):
         self.delta_f = delta_f
         self.cycles: list[dict] = []
         self.steps_per_cycle = steps_per_cycle
+        self.fluid_compliance = float(fluid_compliance)
+
+    @classmethod
+    def from_config(cls, system: System, cfg) -> CyclicTest:
+        """The test ``cfg.cyclic`` describes (amplitude, frequency, cap, criterion, pore fluid)."""
+        c = cfg.cyclic
+        return cls(system, c.strain_pct, c.frequency_Hz, c.max_cycles, c.delta_f, c.samples_per_cycle,
+                   fluid_compliance=fluid_compliance(c))
 
     @property
     def period(self) -> float:
@@ -150,6 +182,9 @@ class CyclicTest(_Test):
     def controller(self) -> np.ndarray:
         omega = 2.0 * math.pi * self.frequency
         a = self.amplitude * omega
+        if self.fluid_compliance > 0.0:
+            return fluid_control(self.fluid_compliance, self.p0, self.volume0,
+                                 amplitude=(0.0, 0.0, a), omega=omega, t0=self.t0)
         return strain_control(amplitude=(-0.5 * a, -0.5 * a, a), omega=omega, t0=self.t0)
 
     def max_strain_rate(self) -> float:
@@ -212,18 +247,29 @@ class MonotonicTest(_Test):
     """Axial compression at a constant strain rate, undrained (constant volume) or drained."""
 
     def __init__(self, system: System, rate_pct_s: float, drained: bool = False,
-                 servo_gain: float = 0.1, samples: int = 2000, target_pct: float = 1.0):
+                 servo_gain: float = 0.1, samples: int = 2000, target_pct: float = 1.0,
+                 fluid_compliance: float = 0.0):
         steps = target_pct / rate_pct_s / system.dt
         super().__init__(system, max(1, int(steps / samples)))
         self.rate = rate_pct_s / 100.0
         self.drained = drained
         self.gain = servo_gain
         self.target = target_pct / 100.0
+        self.fluid_compliance = float(fluid_compliance)
+
+    @classmethod
+    def from_config(cls, system: System, cfg) -> MonotonicTest:
+        """The test ``cfg.monotonic`` describes (rate, drainage, pore fluid of an undrained one)."""
+        m = cfg.monotonic
+        return cls(system, m.rate_pct_s, drained=m.drained, servo_gain=cfg.numerics.servo_gain,
+                   samples=m.samples, target_pct=m.strain_pct, fluid_compliance=fluid_compliance(m))
 
     def controller(self) -> np.ndarray:
         if self.drained:
             return stress_control(self.p0, max_rate=10.0 * self.rate, gain=self.gain,
                                   axes=(True, True, False), rate=(0.0, 0.0, self.rate))
+        if self.fluid_compliance > 0.0:
+            return fluid_control(self.fluid_compliance, self.p0, self.volume0, rate=(0.0, 0.0, self.rate))
         return strain_control(rate=(-0.5 * self.rate, -0.5 * self.rate, self.rate))
 
     def run(self, chunks: int = 100, on_chunk: Callable[[float], None] | None = None) -> None:
