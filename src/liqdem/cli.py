@@ -53,6 +53,20 @@ def _effect_sets(effects):
 EFFECT_HELP = "a grain-scale effect, e.g. hertz, k0-fabric:k0=0.5, rolling:eta_r=0 (see: liqdem effects)"
 
 
+def run_options(fn):
+    """The options every command that runs a simulation shares (config, overrides, output)."""
+    for option in reversed((
+        click.option("--config", "config_file", type=click.Path(), help="TOML file with any parameter"),
+        click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE", help="override a key"),
+        click.option("--effect", "effects", multiple=True, metavar="NAME[:PARAM=VALUE,...]", help=EFFECT_HELP),
+        click.option("--force", is_flag=True, help="replace an existing run directory"),
+        click.option("--format", "fmt", type=FORMATS, default="table", show_default=True),
+        click.option("-q", "--quiet", is_flag=True, help="no progress on stderr"),
+    )):
+        fn = option(fn)
+    return fn
+
+
 def _specimen_config(specimen):
     from .store import RunDir
 
@@ -137,12 +151,7 @@ def _sample_progress(stage, st):
 @click.option("--grading", help="'ottawa-f65' or a CSV (diameter_mm, passing_pct)")
 @click.option("--friction", type=float, help="test friction angle, degrees [17]")
 @click.option("-o", "--output", required=True, type=click.Path(), help="run directory to write")
-@click.option("--config", "config_file", type=click.Path(), help="TOML file with any parameter")
-@click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE", help="override a key")
-@click.option("--effect", "effects", multiple=True, metavar="NAME[:PARAM=VALUE,...]", help=EFFECT_HELP)
-@click.option("--force", is_flag=True, help="replace an existing run directory")
-@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
-@click.option("-q", "--quiet", is_flag=True, help="no progress on stderr")
+@run_options
 def sample(pressure, void_ratio, particles, seed, grading, friction, output, config_file, sets,
            effects, force, fmt, quiet):
     """Prepare a periodic-cell specimen at a pressure and void ratio (paper, section 2.3)."""
@@ -196,12 +205,7 @@ def _next_free(path):
 @click.option("--reference", type=click.Path(), help="monotonic run: delta_s from its backbone")
 @click.option("-o", "--output", type=click.Path(), help="run directory [runs/cyclic-<strain>pct]")
 @click.option("--resume", "resume_dir", type=click.Path(), help="continue an interrupted run")
-@click.option("--config", "config_file", type=click.Path(), help="TOML file with any parameter")
-@click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE", help="override a key")
-@click.option("--effect", "effects", multiple=True, metavar="NAME[:PARAM=VALUE,...]", help=EFFECT_HELP)
-@click.option("--force", is_flag=True, help="replace an existing run directory")
-@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
-@click.option("-q", "--quiet", is_flag=True, help="no progress on stderr")
+@run_options
 def cyclic(specimen, strain, frequency, max_cycles, friction, reference, output, resume_dir,
            config_file, sets, effects, force, fmt, quiet):
     """Strain-controlled cyclic undrained (constant-volume) test to liquefaction.
@@ -255,12 +259,7 @@ class _DualReporter:
 @click.option("--drained", is_flag=True, default=None, help="lateral stresses held at p0")
 @click.option("--friction", type=float, help="test friction angle, degrees [the specimen's]")
 @click.option("-o", "--output", required=True, type=click.Path(), help="run directory")
-@click.option("--config", "config_file", type=click.Path(), help="TOML file with any parameter")
-@click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE", help="override a key")
-@click.option("--effect", "effects", multiple=True, metavar="NAME[:PARAM=VALUE,...]", help=EFFECT_HELP)
-@click.option("--force", is_flag=True, help="replace an existing run directory")
-@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
-@click.option("-q", "--quiet", is_flag=True, help="no progress on stderr")
+@run_options
 def monotonic(specimen, strain, rate, drained, friction, output, config_file, sets, effects, force,
               fmt, quiet):
     """Monotonic triaxial compression: undrained (constant volume) or --drained."""
@@ -279,9 +278,15 @@ def monotonic(specimen, strain, rate, drained, friction, output, config_file, se
     emit([{"run": str(run.path), **s}], fmt, title="monotonic test")
 
 
-from .cli_analysis import register as _register_analysis; _register_analysis(main)  # noqa: E402, E702, I001
-from .cli_campaign import register as _register_campaign; _register_campaign(main)  # noqa: E402, E702, I001
-from .cli_compare import register as _register_compare; _register_compare(main)  # noqa: E402, E702, I001
+def _register_subcommands() -> None:
+    """The commands defined in their own modules (analysis, campaigns, compare/diagnose)."""
+    from . import cli_analysis, cli_campaign, cli_compare
+
+    for module in (cli_analysis, cli_campaign, cli_compare):
+        module.register(main)
+
+
+_register_subcommands()
 
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -45,7 +45,7 @@ import numba
 import numpy as np
 
 from ._jit import jit
-from .neighbours import H_FS, H_MR, H_MT, H_N, PAIR_BLOCK
+from .neighbours import H_FS, H_MR, H_MT, H_N, PAIR_BLOCK, branch_vector
 
 # material parameter vector layout
 (M_YOUNG, M_NU, M_ALPHA_R, M_ALPHA_TW, M_TAN_PHI, M_ETA_R, M_ETA_TW, M_ROLLING, M_TWISTING,
@@ -539,14 +539,7 @@ def contact_energy(s, r, H, pi, pj, shift, hist, npairs, mat):
     tangential springs at the current tangent stiffness)."""
     e = 0.0
     for p in range(npairs):
-        i = pi[p]
-        j = pj[p]
-        a0 = s[j, 0] + shift[p, 0] - s[i, 0]
-        a1 = s[j, 1] + shift[p, 1] - s[i, 1]
-        a2 = s[j, 2] + shift[p, 2] - s[i, 2]
-        d0 = H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2
-        d1 = H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2
-        d2 = H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2
+        i, j, d0, d1, d2 = branch_vector(p, s, H, pi, pj, shift)
         dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         ri = r[i]
         rj = r[j]

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from ._jit import jit
+from .neighbours import branch_vector
 
 
 @jit
@@ -22,14 +23,7 @@ def fabric_sums(s, r, H, pi, pj, shift, npairs, out):
             out[a, b] = 0.0
     count = 0
     for p in range(npairs):
-        i = pi[p]
-        j = pj[p]
-        a0 = s[j, 0] + shift[p, 0] - s[i, 0]
-        a1 = s[j, 1] + shift[p, 1] - s[i, 1]
-        a2 = s[j, 2] + shift[p, 2] - s[i, 2]
-        d0 = H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2
-        d1 = H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2
-        d2 = H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2
+        i, j, d0, d1, d2 = branch_vector(p, s, H, pi, pj, shift)
         dist2 = d0 * d0 + d1 * d1 + d2 * d2
         rsum = r[i] + r[j]
         if dist2 >= rsum * rsum:

@@ -36,6 +36,19 @@ def _key(j, n0, n1, n2):
     return j * 4096 + (n0 + 8) * 256 + (n1 + 8) * 16 + (n2 + 8)
 
 
+@jit(inline="always")
+def branch_vector(p, s, H, pi, pj, shift):
+    """(i, j, d) of pair ``p``: the vector from i to the image of j, d = H (s_j + n - s_i)."""
+    i = pi[p]
+    j = pj[p]
+    a0 = s[j, 0] + shift[p, 0] - s[i, 0]
+    a1 = s[j, 1] + shift[p, 1] - s[i, 1]
+    a2 = s[j, 2] + shift[p, 2] - s[i, 2]
+    return (i, j, H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2,
+            H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2,
+            H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2)
+
+
 @jit
 def wrap_positions(s, pi, pj, shift, npairs):
     """Bring reduced positions into [0, 1) and correct the image shifts of existing pairs."""
