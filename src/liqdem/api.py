@@ -84,14 +84,20 @@ def cached_specimen(cfg: Config, progress=None, message=None) -> RunDir:
     return sample(cfg, path, force=True, progress=progress)
 
 
+NORMAL_LAW = ("young_Pa", "stiffness_exponent", "stiffness_reference_kPa")
+
+
 def load_specimen(path: str | Path, cfg: Config | None = None):
     """(system, specimen config) of a finished ``liqdem sample`` run.
 
     With ``cfg``, its material (friction, damping, contact parameters) replaces the specimen's:
-    a test may use another friction than the preparation, as in the paper.
+    a test may use another friction than the preparation, as in the paper. A material whose normal
+    contact law differs from the specimen's (:data:`NORMAL_LAW`) changes the forces at the existing
+    overlaps, so the specimen is first servoed back to its consolidation stresses
+    (:func:`liqdem.protocols.prepare.reconsolidate`).
     """
-    from .config import ConfigError
-    from .protocols.prepare import build_material, configure_threads
+    from .config import ConfigError, from_dict
+    from .protocols.prepare import build_material, configure_threads, reconsolidate
     from .store import load_state
 
     run = RunDir(path)
@@ -107,6 +113,10 @@ def load_specimen(path: str | Path, cfg: Config | None = None):
         system.damping = cfg.material.damping
         system.parallel = cfg.numerics.parallel
         configure_threads(cfg)
+        if any(getattr(cfg.material, k) != getattr(spec_cfg.material, k) for k in NORMAL_LAW):
+            d = spec_cfg.to_dict()
+            d["material"] = cfg.to_dict()["material"]
+            reconsolidate(system, from_dict(d))
     return system, spec_cfg
 
 

@@ -280,9 +280,9 @@ def monotonic(specimen, strain, rate, drained, friction, output, config_file, se
 
 def _register_subcommands() -> None:
     """The commands defined in their own modules (analysis, campaigns, compare/diagnose)."""
-    from . import cli_analysis, cli_campaign, cli_compare
+    from . import cli_analysis, cli_calibrate, cli_campaign, cli_compare
 
-    for module in (cli_analysis, cli_campaign, cli_compare):
+    for module in (cli_analysis, cli_campaign, cli_compare, cli_calibrate):
         module.register(main)
 
 

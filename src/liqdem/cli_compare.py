@@ -131,15 +131,22 @@ def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns
 
     \b
     MODEL: a parameter file from export-params (.toml/.json), builtin:table7 (the paper's Table 7
-    and Tables 5-6), a campaign folder, or a cyclic or monotonic run directory.
+    and Tables 5-6), a campaign folder, a cyclic or monotonic run directory, or a calibration folder
+    (liqdem calibrate: the DEM model is run at the measured tests).
     MEASUREMENTS: CSV files with units in the column names: Wöhler points (p0_kPa,
     strain_amp_pct, N_U; optionally e0, D80_mm, CC_pct, Cu, test_id), cyclic time series (t_s,
     eps_zz_pct, q_kPa, p_kPa; optionally test_id), monotonic curves (eps_zz_pct, q_kPa); or
     builtin:paper (the paper's measured N_U: LEAP at 100 kPa, Vasko at 200 kPa).
     """
     from .analysis import compare as C
+    from .cli_calibrate import dem_compare, is_calibration
     from .effects import get
 
+    if is_calibration(model_spec):
+        if with_effects or save:
+            raise _bad("--with and --save refit a fatigue model; for a calibration folder add an effect with "
+                       "liqdem calibrate --start MODEL --with EFFECT")
+        return dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt)
     _all_levels()
     out = _figures_dir(model_spec, measurements, figures, no_figures)
     save_path = _check_save(save)
@@ -202,8 +209,13 @@ def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns
 @_measurement_options
 @click.option("--alpha", type=float, default=0.01, show_default=True,
               help="family-wise significance level (Bonferroni over the testable candidates)")
+@click.option("--candidates", metavar="EFFECT,...", help="calibration MODEL: the DEM-level effects to score [all "
+                                                         "the model lacks]")
+@click.option("--dose", type=float, default=0.5, show_default=True,
+              help="calibration MODEL: the finite-difference dose, a fraction of each effect's typical dose")
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
-def diagnose_cmd(model_spec, measurements, wohler, group, censored, kind, columns, units, alpha, fmt):
+def diagnose_cmd(model_spec, measurements, wohler, group, censored, kind, columns, units, alpha, candidates, dose,
+                 fmt):
     """Which physical effect does MODEL lack? Rank the candidate effects by what they explain.
 
     Each effect of the registry that the model lacks (liqdem effects) is scored against the residual
@@ -215,14 +227,24 @@ def diagnose_cmd(model_spec, measurements, wohler, group, censored, kind, column
     the measurements cannot test (a column missing or constant) are listed with why. stderr: the
     plain-language verdict.
 
+    With a calibration folder as MODEL the diagnosis is at the DEM level: the sensitivity of every
+    observable to each of the model's fitted knobs and to a dose of each DEM-level effect it lacks is
+    measured by finite differences of real DEM runs at the measured tests, and scored the same way.
+
     \b
-    MODEL: a parameter file from export-params (.toml/.json), builtin:table7, or a campaign folder.
+    MODEL: a parameter file from export-params (.toml/.json), builtin:table7, a campaign folder, or a
+    calibration folder (liqdem calibrate).
     MEASUREMENTS: as for liqdem compare.
     """
     from .analysis import compare as C
+    from .cli_calibrate import dem_diagnose, is_calibration
 
     if not 0 < alpha < 1:
         raise _bad(f"--alpha {alpha:g}: allowed > 0 and < 1")
+    if is_calibration(model_spec):
+        return dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidates, dose, fmt)
+    if candidates:
+        raise _bad("--candidates: only for a calibration folder as MODEL (DEM level)")
     model, meas = _load(model_spec, measurements, kind, columns, units, wohler, group, censored)
     rep = _guard(C.diagnose, model, meas, alpha=alpha)
     _notes(model, meas)
@@ -255,7 +277,8 @@ def _floats(text, option):
 @click.option("-o", "--output", required=True, type=click.Path(), help="folder to write the measurements into")
 @click.option("--effect", "effect_specs", multiple=True, metavar="NAME[:param=value,...]",
               help="switch an effect on (repeat for several); without values at its typical dose (liqdem effects)")
-@click.option("--noise", type=float, default=0.15, show_default=True, help="standard deviation of ln N_U")
+@click.option("--noise", "noise_given", type=float, default=None,
+              help="standard deviation of ln N_U [0.15]; --level dem: of a per-test factor on q [0]")
 @click.option("--tests", "n_tests", type=int, default=60, show_default=True, help="number of tests")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--pressures", metavar="KPA,...", help="confining pressures, kPa [50,100,200,400]")
@@ -265,10 +288,21 @@ def _floats(text, option):
 @click.option("--theta-sd", type=float, default=0.02, show_default=True, help="scatter of theta between tests")
 @click.option("--model", "wohler", metavar="NAME", default=None, help="Wöhler model of MODEL [eps]")
 @click.option("--group", metavar="GROUP", default=None, help="fit of MODEL ['100 kPa' for builtin:table7]")
+@click.option("--level", type=click.Choice(["regression", "dem"]), default="regression", show_default=True,
+              help="dem: measurements made by real DEM runs (cyclic.csv, monotonic.csv) with the DEM-level effects")
+@click.option("--config", "config_path", type=click.Path(), help="--level dem: the DEM model (a liqdem TOML)")
+@click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE", help="--level dem: override a key")
+@click.option("--cycles", type=int, default=2, show_default=True, help="--level dem: cycles of each cyclic test")
+@click.option("--monotonic", type=float, default=None, help="--level dem: also a monotonic test to this strain "
+                                                            "(%) at every pressure")
+@click.option("--particles", type=int, default=None, help="--level dem: particles per specimen [500]")
+@click.option("--rate-factor", type=float, default=None, help="--level dem: loading rate multiple [10]")
+@click.option("--void-ratio-tolerance", type=float, default=None, help="--level dem: |e - target| [0.02]")
 @click.option("--force", is_flag=True, help="write into a folder that is not empty")
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
-def synth_cmd(model_spec, output, effect_specs, noise, n_tests, seed, pressures, strains, curves, theta_sd, wohler,
-              group, force, fmt):
+def synth_cmd(model_spec, output, effect_specs, noise_given, n_tests, seed, pressures, strains, curves, theta_sd,
+              wohler, group, level, config_path, sets, cycles, monotonic, particles, rate_factor, void_ratio_tolerance,
+              force, fmt):
     """Synthetic measurements with hidden effects, to test compare and diagnose.
 
     Wöhler points (wohler.csv) from MODEL (default the paper's Table 7 eps model at 100 kPa) with the
@@ -277,7 +311,26 @@ def synth_cmd(model_spec, output, effect_specs, noise, n_tests, seed, pressures,
     whether it has an effect or not. With --curves (or a theta effect) also cyclic time series
     (cyclic.csv) whose peaks follow the degradation law. truth.csv holds each test's true ln N_U and
     theta, synth.toml the model, the effects and the settings.
+
+    With --level dem the measurements are made by real DEM runs of the model (--config, --set) with
+    the DEM-level effects switched on: a cyclic test of --cycles cycles at every pressure x amplitude
+    (default 100 kPa, 0.1 %) and, with --monotonic, an undrained compression at every pressure, on
+    specimens of --particles particles from --seed (calibrate with another seed: the specimens then
+    differ as real ones do). truth.toml records the configuration that made them.
     """
+    if level == "dem":
+        from .cli_calibrate import dem_synth
+
+        if model_spec != "builtin:table7":
+            raise _bad(f"MODEL {model_spec}: --level dem takes its model from --config and --set")
+        settings = {"particles": particles, "rate_factor": rate_factor, "void_ratio_tolerance": void_ratio_tolerance}
+        return dem_synth(output, config_path, sets, effect_specs, _floats(pressures, "--pressures") or [100.0],
+                         _floats(strains, "--strains") or [0.1], cycles, monotonic, seed,
+                         0.0 if noise_given is None else noise_given, force, fmt, settings)
+    if config_path or sets or monotonic or particles or rate_factor or void_ratio_tolerance:
+        raise _bad("--config, --set, --monotonic, --particles, --rate-factor, --void-ratio-tolerance: only with "
+                   "--level dem")
+    noise = 0.15 if noise_given is None else noise_given
     from .analysis.model import load_model
     from .analysis.synthetic import SYNTH_PRESSURES_KPA, SYNTH_STRAINS_PCT, make_measurements
     from .effects import parse_spec

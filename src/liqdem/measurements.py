@@ -5,12 +5,14 @@ Three kinds of file (``#`` lines are comments; extra columns are ignored):
 - ``wohler``: one row per cyclic test, ``p0_kPa, strain_amp_pct, N_U`` (confining pressure, axial
   strain amplitude, cycles to liquefaction), optionally ``e0, D80_mm, CC_pct, Cu, test_id``;
 - ``cyclic``: a strain-controlled cyclic test as a time series ``t_s, eps_zz_pct, q_kPa, p_kPa``
-  (optionally ``test_id``, one block of rows per test); cycles are split at the upward zero
-  crossings of the axial strain, and each cycle gives q_max, q_min, the loop asymmetry
-  -q_min/q_max, the secant stiffness and q_max / q_max(1); N_U is the first cycle with
-  q_max <= delta_f q_max(1), as in a DEM run. The confining pressure is p at the first sample,
-  the amplitude the median of the cycles' peak strains;
-- ``monotonic``: a backbone curve ``eps_zz_pct, q_kPa``, optionally ``eps_v_pct, p_kPa, test_id``.
+  (optionally ``test_id``, one block of rows per test, and ``p0_kPa``, the nominal confining
+  pressure); cycles are split at the upward zero crossings of the axial strain, and each cycle
+  gives q_max, q_min, the loop asymmetry -q_min/q_max, the secant stiffness and q_max / q_max(1);
+  N_U is the first cycle with q_max <= delta_f q_max(1), as in a DEM run. The confining pressure
+  is ``p0_kPa`` where given, else p at the first sample, the amplitude the median of the cycles'
+  peak strains;
+- ``monotonic``: a backbone curve ``eps_zz_pct, q_kPa``, optionally ``eps_v_pct, p_kPa, test_id`` and
+  ``p0_kPa`` (the nominal confining pressure; else p at the first sample).
 
 Laboratory files come in their own layouts: ``columns={"N_U": "Ncyc"}`` (``--columns
 N_U=Ncyc,...``) says which of the file's columns holds a quantity, ``units={"p0_kPa": "MPa"}``
@@ -103,8 +105,8 @@ COLUMNS: dict[str, Column] = {c.name: c for c in (
 
 SCHEMAS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {  # kind -> (required, optional)
     "wohler": (("p0_kPa", "strain_amp_pct", "N_U"), ("e0", "D80_mm", "CC_pct", "Cu", "test_id")),
-    "cyclic": (("t_s", "eps_zz_pct", "q_kPa", "p_kPa"), ("test_id",)),
-    "monotonic": (("eps_zz_pct", "q_kPa"), ("eps_v_pct", "p_kPa", "test_id")),
+    "cyclic": (("t_s", "eps_zz_pct", "q_kPa", "p_kPa"), ("test_id", "p0_kPa")),
+    "monotonic": (("eps_zz_pct", "q_kPa"), ("eps_v_pct", "p_kPa", "test_id", "p0_kPa")),
 }
 CONDITION_COLUMNS = ("p0_kPa", "strain_amp_pct", "e0", "D80_mm", "CC_pct", "Cu")
 TEST_COLUMNS = ["test_id", "kind", "source", "p0_kPa", "strain_amp_pct", "N_U", "censored", "cycles_run",
@@ -277,12 +279,12 @@ def _resolve(header: list[str], names, columns: dict, units: dict, label: str) -
 
 def _detect_kind(found: set[str], label: str, header) -> str:
     """The kind a file's columns point to (its required columns then say what is missing)."""
-    if found & {"N_U", "p0_kPa", "strain_amp_pct"}:
-        return "wohler"
     if "t_s" in found:
         return "cyclic"
     if "eps_zz_pct" in found and "q_kPa" in found:
         return "monotonic"
+    if found & {"N_U", "p0_kPa", "strain_amp_pct"}:
+        return "wohler"
     raise MeasurementError(
         f"{label}: cannot tell the kind of measurement from its columns ({', '.join(header)}); a Wöhler file has "
         f"{', '.join(SCHEMAS['wohler'][0])}, a cyclic time series {', '.join(SCHEMAS['cyclic'][0])}, a monotonic "
@@ -606,7 +608,7 @@ def load(paths, kind: str | None = None, columns=None, units=None, delta_f: floa
                 row = dict.fromkeys(TEST_COLUMNS)
                 row.update(test_id=tid, kind="cyclic", source=m.source, censored=n_u is None,
                            N_U=float(n_u) if n_u is not None else math.nan, cycles_run=float(len(cyc)),
-                           p0_kPa=float(block["p_kPa"].iloc[0]),
+                           p0_kPa=float(block["p0_kPa"].iloc[0] if "p0_kPa" in block else block["p_kPa"].iloc[0]),
                            strain_amp_pct=float(np.median(cyc["eps_amp_pct"])), **obs)
                 if not row["p0_kPa"] > 0:
                     raise MeasurementError(f"{m.source}: test {tid}: p_kPa at the first sample is "

@@ -1,0 +1,843 @@
+"""The grain-scale model against measurements: DEM runs at the measured tests, the calibration of
+contact parameters (``liqdem calibrate``) and the DEM-level comparison and diagnosis.
+
+**The tests.** Every measured test becomes a DEM test at its condition (:func:`plan_of`): a
+cyclic time series or a Wöhler point is a strain-controlled cyclic test at its confining pressure
+and amplitude (to three significant digits: a time series gives the median of its peak strains;
+run to the measured N_U times ``cycles_factor``, or as many cycles as the time
+series has); a monotonic curve is an undrained compression to its largest strain at its first
+``p_kPa``. Specimens may be smaller and the loading faster than the laboratory's
+(:class:`Settings`: particles, specimens per test, rate factor); the cost of every run is recorded.
+
+**The observables** (:data:`SIGMA`), the same on both sides: ``N_U`` (interpolated between the
+cycles around the onset, so that it is continuous in the parameters: the integer N_U is its
+ceiling), ``q_max_1_kPa``, ``asymmetry_1`` (-q_min/q_max) and ``secant_1_MPa`` of the first cycle,
+and ``q_backbone_kPa``, the monotonic q at fixed fractions of the curve's largest strain
+(:data:`BACKBONE_FRACTIONS`: the small ones are the stiffness, the large ones the strength). The
+error is ln(measured / model) (a difference for the asymmetry), divided by the observable's scale
+sigma into a weighted residual; a DEM test that has not liquefied when its cycles are over gives
+its cycle count as a lower bound of N_U (counted, marked censored).
+
+**Knobs** (:func:`knob`): ``E`` (material.young_Pa, fitted in ln), ``friction``
+(material.friction_deg), ``eta_r`` (material.rolling_limit) and any parameter of a DEM-level effect
+of the registry, ``EFFECT.PARAM`` (or ``EFFECT`` for its first parameter): ``hertz.alpha``,
+``k0-fabric.k0``, ``saturation.saturation`` ... Each has a finite-difference step, the unit in which
+the optimiser moves. A specimen is prepared once per (pressure, seed and the ``sample`` knobs) with
+the starting material, kept in the specimen cache, and each test applies the knobs' material to it,
+servoed back to its confining pressure when the normal contact law changes
+(:func:`liqdem.api.load_specimen`), as the paper reassigns the friction after preparation. Every DEM
+run is a run directory under ``runs/``, named by a hash of its configuration: an evaluation that was
+run before is read back, so an interrupted calibration, re-run, replays what it did and goes on.
+
+**calibrate** (:func:`calibrate`): steps of bounded nonlinear least squares
+(``scipy.optimize.least_squares``, trust region, forward-difference Jacobian of real DEM runs) on
+the weighted residuals. The paper's heuristic (:func:`paper_steps`): E and friction to the backbone
+and the first cycle, then eta_r to N_U (repeated ``rounds`` times), then each added effect's
+parameters together with those. Each step reports the rms error, AIC and BIC (Gaussian likelihood
+of the weighted residuals, as statsmodels' OLS) before and after.
+
+**diagnose** (:func:`diagnose_dem`): at the model's parameters, the sensitivity of every observable
+to each own knob and to a dose of each candidate effect the model lacks is measured by finite
+differences of real runs; the residual is scored against each candidate by the Lagrange-multiplier
+test of :func:`liqdem.analysis.compare.lm_scores`, the own knobs' sensitivities standing for the
+re-adjustment of the model's parameters, exactly as at the regression level.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .config import Config, ConfigError, from_dict
+
+SIGMA = {  # observable -> (error kind, default scale of its weighted residual)
+    "N_U": ("ln ratio", 0.25),
+    "q_max_1_kPa": ("ln ratio", 0.05),
+    "asymmetry_1": ("difference", 0.05),
+    "secant_1_MPa": ("ln ratio", 0.1),
+    "q_backbone_kPa": ("ln ratio", 0.05),
+}
+BACKBONE_FRACTIONS = (0.02, 0.05, 0.1, 0.25, 0.5, 1.0)
+FIRST_CYCLE = ("q_max_1_kPa", "asymmetry_1", "secant_1_MPa")
+
+
+class CalibrationError(ConfigError):
+    """Measurements, knobs or settings that cannot be calibrated as asked (bad input)."""
+
+
+# --- knobs -------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Knob:
+    """A parameter of the DEM model that calibration may move. ``key``: the config key of a base
+    knob; ``effect``/``param``: a DEM-level effect's parameter. ``step``: the finite-difference
+    step and the optimiser's unit (in ln for a ``log`` knob)."""
+
+    name: str
+    help: str
+    step: float
+    lo: float
+    hi: float
+    log: bool = False
+    key: str | None = None
+    effect: str | None = None
+    param: str | None = None
+
+    def to_x(self, value: float, origin: float) -> float:
+        return (math.log(value / origin) if self.log else value - origin) / self.step
+
+    def from_x(self, x: float, origin: float) -> float:
+        return origin * math.exp(x * self.step) if self.log else origin + x * self.step
+
+
+BASE_KNOBS = {
+    "E": Knob("E", "contact Young modulus material.young_Pa (Pa), fitted in ln", 0.1, 1e6, 1e11, True,
+              key="material.young_Pa"),
+    "friction": Knob("friction", "interparticle friction angle of the tests material.friction_deg (deg)", 1.0,
+                     1.0, 60.0, key="material.friction_deg"),
+    "eta_r": Knob("eta_r", "rolling limit material.rolling_limit", 0.02, 0.0, 2.0, key="material.rolling_limit"),
+}
+
+
+def knob(name: str) -> Knob:
+    """The knob called ``name``: a base knob or ``EFFECT.PARAM`` / ``EFFECT`` of a DEM-level effect."""
+    from . import dem_effects  # noqa: F401  (registers the DEM-level effects)
+    from . import effects as fx
+
+    text = str(name).strip()
+    if text in BASE_KNOBS:
+        return BASE_KNOBS[text]
+    ename, _, pname = text.partition(".")
+    try:
+        eff = fx.get(ename, "knob")
+    except fx.EffectError:
+        dem = [e.name for e in fx.at_level("dem")]
+        raise CalibrationError(f"knob {text!r}: unknown; allowed {', '.join(BASE_KNOBS)} or EFFECT.PARAM of a "
+                               f"DEM-level effect ({', '.join(dem)})") from None
+    if eff.level != "dem":
+        raise CalibrationError(f"knob {text!r}: {eff.name} is a {eff.level}-level effect; DEM calibration takes "
+                               f"the DEM-level ones ({', '.join(e.name for e in fx.at_level('dem'))})")
+    par = eff.params[0] if not pname else next((p for p in eff.params if p.name == pname), None)
+    if par is None:
+        raise CalibrationError(f"knob {text!r}: {eff.name} has no parameter {pname!r}; it has "
+                               f"{', '.join(p.name for p in eff.params)}")
+    span = abs(par.dose - par.default) or 1.0
+    lo = par.lo if par.lo is not None else -1e9
+    hi = par.hi if par.hi is not None else 1e9
+    return Knob(f"{eff.name}.{par.name}", par.help, 0.2 * span, lo, hi, effect=eff.name, param=par.name)
+
+
+def values_of(cfg: Config, knobs) -> dict[str, float]:
+    """The knobs' values in a configuration."""
+    from .dem_effects import values_in
+
+    out = {}
+    d = cfg.to_dict()
+    for k in knobs:
+        if k.key:
+            section, key = k.key.split(".")
+            out[k.name] = float(d[section][key])
+        else:
+            out[k.name] = float(values_in(k.effect, cfg)[k.param])
+    return out
+
+
+def apply(base: dict, values: dict[str, float]) -> dict:
+    """The nested configuration ``base`` with the knobs set to ``values`` (knob name -> value)."""
+    import copy
+
+    from . import effects as fx
+    from .dem_effects import values_in
+
+    data = copy.deepcopy(base)
+    cfg = from_dict(data)
+    by_effect: dict[str, dict] = {}
+    for name, v in values.items():
+        k = knob(name)
+        if not k.lo <= v <= k.hi:
+            raise CalibrationError(f"knob {name} = {v:g}: allowed {k.lo:g} .. {k.hi:g}")
+        if k.key:
+            section, key = k.key.split(".")
+            data[section][key] = float(v)
+            if k.name == "eta_r":
+                data["material"]["rolling"] = True
+        else:
+            by_effect.setdefault(k.effect, values_in(k.effect, cfg))[k.param] = float(v)
+    for ename, vals in by_effect.items():
+        for dotted, v in fx.get(ename).config_overrides(**vals).items():
+            section, key = dotted.split(".")
+            data[section][key] = v
+    from_dict(data)  # validate
+    return data
+
+
+# --- the tests ---------------------------------------------------------------------------------
+
+@dataclass
+class Settings:
+    """How the measured tests are run in the DEM (every figure of a calibration depends on these)."""
+
+    particles: int = 500
+    specimens: int = 1
+    seed: int = 1
+    rate_factor: float = 10.0
+    max_cycles: int = 60
+    cycles_factor: float = 2.0
+    void_ratio_tolerance: float = 0.02
+
+    def check(self) -> Settings:
+        rules = {"particles": (50, "an integer >= 50"), "specimens": (1, "an integer >= 1"),
+                 "max_cycles": (1, "an integer >= 1")}
+        for name, (lo, text) in rules.items():
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < lo:
+                raise CalibrationError(f"--{name.replace('_', '-')} {v!r}: allowed {text}")
+        for name in ("rate_factor", "cycles_factor", "void_ratio_tolerance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise CalibrationError(f"--{name.replace('_', '-')} {v!r}: allowed a number > 0")
+        if self.cycles_factor < 1:
+            raise CalibrationError(f"--cycles-factor {self.cycles_factor!r}: allowed >= 1")
+        return self
+
+
+@dataclass(frozen=True)
+class PlanTest:
+    """One DEM test standing for one measured test."""
+
+    test_id: str
+    kind: str  # cyclic | monotonic
+    p0_kPa: float
+    strain_pct: float  # amplitude, or the final strain of a monotonic test
+    cycles: int = 0
+    points: tuple[float, ...] = ()  # strains (%) of the backbone observables
+
+
+def n_u_continuous(q_max, delta_f: float) -> float | None:
+    """N_U interpolated linearly in q_max / q_max(1) between the last cycle above delta_f and the
+    first at or below it (its ceiling is the integer N_U); None when no cycle reaches delta_f."""
+    q = np.asarray(q_max, dtype=float)
+    if q.size < 2 or not q[0] > 0:
+        return None
+    r = q / q[0]
+    hit = np.nonzero(r <= delta_f)[0]
+    if not hit.size:
+        return None
+    k = int(hit[0])  # 0-based index of the onset cycle, k >= 1
+    a, b = r[k - 1], r[k]
+    frac = (a - delta_f) / (a - b) if a > b else 1.0
+    return float(k + min(max(frac, 1e-9), 1.0))  # cycle numbers are 1-based: k + frac in (k, k + 1]
+
+
+def plan_of(meas, settings: Settings, default_p0_kPa: float) -> tuple[list[PlanTest], list[str]]:
+    """The DEM tests of a :class:`~liqdem.measurements.MeasurementSet` and notes on how they were made."""
+    tests, notes = [], []
+    for t in meas.tests.itertuples():
+        if not (np.isfinite(t.p0_kPa) and np.isfinite(t.strain_amp_pct)):
+            notes.append(f"test {t.test_id}: no confining pressure or amplitude, left out")
+            continue
+        if np.isfinite(t.N_U) and not t.censored:
+            cycles = max(int(math.ceil(settings.cycles_factor * t.N_U)), int(t.N_U) + 2)
+        else:
+            cycles = int(t.cycles_run) if np.isfinite(t.cycles_run) else settings.max_cycles
+        if cycles > settings.max_cycles:
+            notes.append(f"test {t.test_id}: {cycles} cycles wanted, capped at --max-cycles {settings.max_cycles}")
+            cycles = settings.max_cycles
+        amp = float(f"{t.strain_amp_pct:.3g}")  # a time series' median peak strain, to its nominal value
+        tests.append(PlanTest(str(t.test_id), "cyclic", float(t.p0_kPa), amp, cycles))
+    for tid, bb in meas.backbones.items():
+        eps = bb["eps_zz_pct"].to_numpy(float)
+        if "p0_kPa" in bb:
+            p0 = float(bb["p0_kPa"].iloc[0])
+        elif "p_kPa" in bb and float(bb["p_kPa"].iloc[0]) > 0:
+            p0 = float(bb["p_kPa"].iloc[0])
+        else:
+            p0 = default_p0_kPa
+            notes.append(f"monotonic test {tid}: no p_kPa, run at sample.pressure_kPa = {p0:g}")
+        top = float(eps.max())
+        tests.append(PlanTest(str(tid), "monotonic", p0, top, 0, tuple(f * top for f in BACKBONE_FRACTIONS)))
+    if not tests:
+        raise CalibrationError(f"the measurements ({', '.join(meas.sources)}) hold no test the DEM can run")
+    return tests, notes
+
+
+def _transform(obs: str, v):
+    v = np.asarray(v, dtype=float)
+    if SIGMA[obs][0] == "ln ratio":
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(v > 0, np.log(np.where(v > 0, v, 1.0)), np.nan)
+    return v
+
+
+def measured_observables(meas, plan: list[PlanTest], delta_f: float = 0.1) -> pd.DataFrame:
+    """One row per (test, observable, x) of the measurements, with the test's condition."""
+    rows = []
+    tests = meas.tests.set_index("test_id")
+    for pt in plan:
+        base = {"test_id": pt.test_id, "kind": pt.kind, "p0_kPa": pt.p0_kPa, "strain_amp_pct": pt.strain_pct}
+        if pt.kind == "monotonic":
+            bb = meas.backbones[pt.test_id]
+            q = np.interp(pt.points, bb["eps_zz_pct"].to_numpy(float), bb["q_kPa"].to_numpy(float))
+            rows += [base | {"observable": "q_backbone_kPa", "x": float(x), "measured": float(v)}
+                     for x, v in zip(pt.points, q, strict=True)]
+            continue
+        t = tests.loc[pt.test_id]
+        n_u = float(t["N_U"]) if np.isfinite(t["N_U"]) and not t["censored"] else math.nan
+        if pt.test_id in meas.cycles and np.isfinite(n_u):
+            cont = n_u_continuous(meas.cycles[pt.test_id]["q_max_kPa"], delta_f)
+            n_u = cont if cont is not None and math.ceil(cont) == round(n_u) else n_u
+        if np.isfinite(n_u):
+            rows.append(base | {"observable": "N_U", "x": 0.0, "measured": n_u})
+        for obs in FIRST_CYCLE:
+            v = float(t[obs]) if obs in t and t[obs] is not None else math.nan
+            if np.isfinite(v):
+                rows.append(base | {"observable": obs, "x": 0.0, "measured": v})
+    return pd.DataFrame(rows, columns=["test_id", "kind", "p0_kPa", "strain_amp_pct", "observable", "x",
+                                       "measured"])
+
+
+# --- the evaluator: DEM runs at the tests, memoised -------------------------------------------
+
+def _hash(doc) -> str:
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+EVAL_COLUMNS = ["evaluation", "purpose", "knobs", "test_id", "kind", "seed", "run_dir", "reused", "status",
+                "N_U", "censored", "q_max_1_kPa", "asymmetry_1", "secant_1_MPa", "wall_s", "particle_steps"]
+
+
+class Evaluator:
+    """Runs the model (a base configuration with knob values) at the tests of a plan.
+
+    ``root``: the folder whose ``runs/`` holds the DEM runs and whose ``evaluations.csv`` lists
+    every evaluated run (rewritten whole after each). ``base``: the nested configuration of the
+    model before the knobs; its material prepares the specimens. ``message``: a callback for one
+    line per DEM run.
+    """
+
+    def __init__(self, root: str | Path, base: dict, settings: Settings, plan: list[PlanTest],
+                 message=None, delta_f: float | None = None):
+        self.root = Path(root)
+        self.base = base
+        self.settings = settings.check()
+        self.plan = plan
+        self.message = message
+        self.delta_f = float(delta_f if delta_f is not None else base.get("cyclic", {}).get("delta_f", 0.1))
+        self.records: list[dict] = []
+        self.evaluations = 0
+        self._seeds: dict[tuple, int] = {}
+        (self.root / "runs").mkdir(parents=True, exist_ok=True)
+        old = self.root / "evaluations.csv"
+        self.previous = pd.read_csv(old) if old.exists() and old.stat().st_size else None
+
+    # configurations
+
+    def test_config(self, values: dict, test: PlanTest, seed: int) -> Config:
+        data = apply(self.base, values)
+        s = self.settings
+        data["sample"].update(pressure_kPa=test.p0_kPa, particles=s.particles, seed=seed,
+                              void_ratio_tolerance=s.void_ratio_tolerance)
+        if test.kind == "cyclic":
+            data["cyclic"].update(strain_pct=test.strain_pct, max_cycles=test.cycles,
+                                  frequency_Hz=from_dict(self.base).cyclic.frequency_Hz * s.rate_factor)
+        else:
+            data["monotonic"].update(strain_pct=test.strain_pct,
+                                     rate_pct_s=from_dict(self.base).monotonic.rate_pct_s * s.rate_factor)
+        return from_dict(data)
+
+    def specimen_config(self, cfg: Config) -> Config:
+        """The specimen a test runs on: its sample, prepared with the base material."""
+        d = cfg.to_dict()
+        d["material"] = from_dict(self.base).to_dict()["material"]
+        return from_dict(d)
+
+    def _specimen(self, values: dict, test: PlanTest, seed: int):
+        """(test config, specimen run) for a seed, moving to the next seeds when a specimen cannot be made
+        (a small packing that collapses across the void-ratio band); the same substitution every time."""
+        from . import api
+        from .protocols.prepare import PreparationError
+
+        key = (test.p0_kPa, seed, json.dumps(self.specimen_config(self.test_config(values, test, seed)).to_dict()
+                                             ["sample"], sort_keys=True))
+        use = self._seeds.get(key, seed)
+        for attempt in range(4):
+            cfg = self.test_config(values, test, use)
+            try:
+                spec = api.cached_specimen(self.specimen_config(cfg))
+            except PreparationError as exc:
+                if attempt == 3:
+                    raise CalibrationError(f"test {test.test_id}: no specimen of {self.settings.particles} particles "
+                                           f"at {test.p0_kPa:g} kPa could be made (seeds {seed}..{use}): {exc}") \
+                        from None
+                use += 1000
+                continue
+            if use != seed and key not in self._seeds and self.message:
+                self.message(f"seed {seed} at {test.p0_kPa:g} kPa gives no specimen; seed {use} stands in for it")
+            self._seeds[key] = use
+            return cfg, spec, use
+        raise AssertionError("unreachable")
+
+    # one DEM run
+
+    def run_test(self, values: dict, test: PlanTest, seed: int, purpose: str) -> dict:
+        from . import api
+        from .dem.engine import SimulationDiverged
+        from .store import RunDir
+
+        cfg, spec, used = self._specimen(values, test, seed)
+        key = _hash({"config": cfg.to_dict(), "kind": test.kind, "points": test.points})
+        name = f"{test.kind}-{test.p0_kPa:g}kPa-{test.strain_pct:g}pct-s{used}-{key}"
+        path = self.root / "runs" / name
+        run = RunDir(path)
+        status = run.status if run.exists() else None
+        reused = status in ("complete", "failed")
+        t0 = time.perf_counter()
+        if not reused:
+            if self.message:
+                self.message(f"{purpose}: {test.kind} {test.test_id} at {test.p0_kPa:g} kPa, {test.strain_pct:g} %, "
+                             f"seed {used}")
+            try:
+                if test.kind == "cyclic" and status in ("running", "interrupted") and \
+                        (path / "checkpoint.npz").exists():
+                    api.resume_cyclic(path)
+                elif test.kind == "cyclic":
+                    api.cyclic(cfg, spec.path, path, force=True)
+                else:
+                    api.monotonic(cfg, spec.path, path, force=True)
+            except SimulationDiverged:
+                pass  # recorded as failed in its run.toml
+        doc = run.read()
+        rec = {"test_id": test.test_id, "kind": test.kind, "seed": used, "run_dir": str(Path("runs") / name),
+               "reused": reused, "status": doc.get("status"), "purpose": purpose,
+               "wall_s": float(doc.get("summary", {}).get("wall_s", math.nan)) if not reused else 0.0,
+               "particle_steps": (int(doc.get("summary", {}).get("steps", 0)) * self.settings.particles
+                                  if not reused else 0)}
+        if doc.get("status") != "complete":
+            raise CalibrationError(f"test {test.test_id}: the DEM run {path} ended {doc.get('status')}: "
+                                   f"{doc.get('reason', '')}")
+        rec.update(self._observe_run(path, test, cfg))
+        rec["elapsed_s"] = time.perf_counter() - t0
+        return rec
+
+    def _observe_run(self, path: Path, test: PlanTest, cfg: Config) -> dict:
+        if test.kind == "monotonic":
+            ts = pd.read_csv(path / "timeseries.csv")
+            q = np.interp(test.points, ts["eps_zz_pct"].to_numpy(float), ts["q_kPa"].to_numpy(float))
+            return {"backbone": [float(v) for v in q]}
+        cyc = pd.read_csv(path / "cycles.csv")
+        first = cyc.iloc[0]
+        n_u = n_u_continuous(cyc["q_max_kPa"], self.delta_f)
+        return {"N_U": float(n_u) if n_u is not None else float(len(cyc)), "censored": n_u is None,
+                "q_max_1_kPa": float(first["q_max_kPa"]), "asymmetry_1": float(first["asymmetry"]),
+                "secant_1_MPa": float(first["secant_modulus_MPa"])}
+
+    # one evaluation: every test, every specimen
+
+    def observe(self, values: dict, purpose: str = "point") -> pd.DataFrame:
+        """The model's observables at ``values`` (knob -> value): one row per (test, observable, x),
+        the mean over the specimens (of ln for the ln-ratio observables)."""
+        self.evaluations += 1
+        rows = []
+        for test in self.plan:
+            recs = [self.run_test(values, test, self.settings.seed + j, purpose)
+                    for j in range(self.settings.specimens)]
+            for r in recs:
+                self.records.append({"evaluation": self.evaluations, "knobs": json.dumps(values, sort_keys=True),
+                                     **{k: v for k, v in r.items() if k != "backbone"}})
+            base = {"test_id": test.test_id}
+            if test.kind == "monotonic":
+                q = np.array([r["backbone"] for r in recs])
+                mean = np.exp(np.mean(np.log(np.maximum(q, 1e-12)), axis=0))
+                rows += [base | {"observable": "q_backbone_kPa", "x": float(x), "model": float(v), "censored": False}
+                         for x, v in zip(test.points, mean, strict=True)]
+                continue
+            for obs in ("N_U", *FIRST_CYCLE):
+                v = np.array([r[obs] for r in recs], dtype=float)
+                m = float(np.exp(np.mean(np.log(v)))) if SIGMA[obs][0] == "ln ratio" and np.all(v > 0) \
+                    else float(np.mean(v))
+                rows.append(base | {"observable": obs, "x": 0.0, "model": m,
+                                    "censored": obs == "N_U" and any(r["censored"] for r in recs)})
+        self.save_records()
+        return pd.DataFrame(rows, columns=["test_id", "observable", "x", "model", "censored"])
+
+    def save_records(self) -> None:
+        from .store import write_csv
+
+        table = pd.DataFrame(self.records).reindex(columns=EVAL_COLUMNS + ["elapsed_s"])
+        write_csv(self.root / "evaluations.csv", table)
+
+    def cost(self) -> dict:
+        t = pd.DataFrame(self.records)
+        if t.empty:
+            return {"dem_runs": 0, "reused_runs": 0, "wall_s": 0.0, "particle_steps": 0}
+        new = t.loc[~t["reused"].astype(bool)]
+        return {"dem_runs": int(len(new)), "reused_runs": int(len(t) - len(new)),
+                "wall_s": float(new["wall_s"].sum()), "particle_steps": int(new["particle_steps"].sum())}
+
+
+# --- residuals and criteria -----------------------------------------------------------------------
+
+def residuals(measured: pd.DataFrame, model: pd.DataFrame, sigma: dict | None = None) -> pd.DataFrame:
+    """Measured against model, row by row: error (ln ratio or difference) and the weighted residual."""
+    sig = {k: v[1] for k, v in SIGMA.items()} | dict(sigma or {})
+    t = measured.merge(model, on=["test_id", "observable", "x"], how="inner")
+    err = np.empty(len(t))
+    for obs in t["observable"].unique():
+        sel = (t["observable"] == obs).to_numpy()
+        err[sel] = _transform(obs, t.loc[sel, "measured"]) - _transform(obs, t.loc[sel, "model"])
+    t["error"] = err
+    t["sigma"] = t["observable"].map(sig).astype(float)
+    t["weighted"] = t["error"] / t["sigma"]
+    return t
+
+
+def criteria(weighted, k: int) -> dict:
+    """rms of the weighted residuals, SSR, AIC and BIC (Gaussian likelihood with its scale fitted, as
+    statsmodels' OLS: -2 ln L = n (ln(2 pi SSR / n) + 1)) for ``k`` fitted parameters."""
+    w = np.asarray(weighted, dtype=float)
+    n = len(w)
+    ssr = float(np.sum(w**2))
+    m2ll = n * (math.log(2 * math.pi * max(ssr, 1e-300) / n) + 1.0) if n else math.nan
+    return {"n": n, "rms": math.sqrt(ssr / n) if n else math.nan, "SSR": ssr,
+            "AIC": m2ll + 2 * k, "BIC": m2ll + k * math.log(n) if n else math.nan}
+
+
+def summary_by_observable(res: pd.DataFrame) -> pd.DataFrame:
+    """Per observable: tests, bias and rms of the error, rms of the weighted residual."""
+    rows = []
+    for obs, g in res.groupby("observable", sort=False):
+        rows.append({"observable": obs, "n": len(g), "kind": SIGMA[obs][0], "bias": float(g["error"].mean()),
+                     "rms": float(np.sqrt(np.mean(g["error"] ** 2))),
+                     "rms_weighted": float(np.sqrt(np.mean(g["weighted"] ** 2)))})
+    return pd.DataFrame(rows, columns=["observable", "n", "kind", "bias", "rms", "rms_weighted"])
+
+
+# --- calibrate --------------------------------------------------------------------------------------
+
+@dataclass
+class Step:
+    name: str
+    knobs: list[str]
+    observables: list[str]
+
+
+def paper_steps(available: set[str], added: list[str], rounds: int = 1) -> tuple[list[Step], list[str]]:
+    """The paper's heuristic over the observables the measurements have: E and friction to the
+    backbone and the first cycle, then eta_r to N_U (``rounds`` times), then the added knobs with
+    the own ones to everything."""
+    notes = []
+    stiff = [o for o in ("q_backbone_kPa", "q_max_1_kPa", "secant_1_MPa") if o in available]
+    steps = []
+    for r in range(rounds):
+        tag = f" (round {r + 1})" if rounds > 1 else ""
+        if stiff:
+            steps.append(Step(f"E, friction to {', '.join(stiff)}{tag}", ["E", "friction"], stiff))
+        if "N_U" in available:
+            steps.append(Step(f"eta_r to N_U{tag}", ["eta_r"], ["N_U"]))
+    if not stiff:
+        notes.append("no backbone and no first-cycle q_max or stiffness in the measurements: E and friction stay "
+                     "as given")
+    if "N_U" not in available:
+        notes.append("no N_U in the measurements: eta_r stays as given")
+    if added:
+        own = [k for k, ok in (("E", bool(stiff)), ("friction", bool(stiff)), ("eta_r", "N_U" in available)) if ok]
+        steps.append(Step(f"+ {', '.join(added)} (with {', '.join(own) or 'nothing else'})", [*added, *own],
+                          sorted(available, key=list(SIGMA).index)))
+    return steps, notes
+
+
+@dataclass
+class Calibration:
+    values: dict[str, float]
+    steps: pd.DataFrame
+    residuals: pd.DataFrame
+    notes: list[str] = field(default_factory=list)
+
+
+def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, sigma, max_evals: int,
+              fitted_so_far: int):
+    from scipy.optimize import least_squares
+
+    knobs = [knob(n) for n in step.knobs]
+    origin = {k.name: values[k.name] for k in knobs}
+    for k in knobs:
+        if k.log and not origin[k.name] > 0:
+            raise CalibrationError(f"knob {k.name} = {origin[k.name]:g}: a ln-fitted knob needs a start > 0")
+    sel = measured.loc[measured["observable"].isin(step.observables)].reset_index(drop=True)
+    if sel.empty:
+        raise CalibrationError(f"step {step.name}: the measurements have none of {', '.join(step.observables)}")
+    lo = np.array([k.to_x(k.lo, origin[k.name]) if not (k.log and k.lo <= 0) else -np.inf for k in knobs])
+    hi = np.array([k.to_x(k.hi, origin[k.name]) for k in knobs])
+    lo = np.minimum(lo, -1e-9)
+    hi = np.maximum(hi, 1e-9)
+    cache: dict[tuple, np.ndarray] = {}
+
+    def vals(x) -> dict:
+        v = dict(values)
+        for k, xi in zip(knobs, x, strict=True):
+            v[k.name] = float(min(max(k.from_x(float(xi), origin[k.name]), k.lo), k.hi))
+        return v
+
+    def resid(x, purpose="point") -> np.ndarray:
+        key = tuple(np.round(np.asarray(x, float), 12))
+        if key not in cache:
+            r = residuals(sel, ev.observe(vals(x), purpose), sigma)
+            r = sel[["test_id", "observable", "x"]].merge(r, on=["test_id", "observable", "x"], how="left")
+            cache[key] = r["weighted"].to_numpy(float)
+        return cache[key]
+
+    def jac(x, *_):
+        f0 = resid(x)
+        J = np.empty((len(f0), len(knobs)))
+        for j in range(len(knobs)):
+            xh = np.array(x, float)
+            h = 1.0 if xh[j] + 1.0 <= hi[j] else -1.0
+            xh[j] += h
+            J[:, j] = (resid(xh, f"jacobian {knobs[j].name}") - f0) / h
+        return J
+
+    x0 = np.zeros(len(knobs))
+    before = criteria(resid(x0), fitted_so_far)
+    sol = least_squares(resid, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0, xtol=2e-2, ftol=1e-3,
+                        max_nfev=max_evals)
+    after = criteria(resid(sol.x), fitted_so_far + len(knobs))
+    new = vals(sol.x)
+    se = [math.nan] * len(knobs)
+    try:
+        J = jac(sol.x)
+        cov = np.linalg.inv(J.T @ J) * after["SSR"] / max(after["n"] - len(knobs), 1)
+        se = [float(math.sqrt(max(cov[j, j], 0.0))) * k.step for j, k in enumerate(knobs)]
+    except np.linalg.LinAlgError:
+        pass
+    row = {"step": step.name, "knobs": ", ".join(step.knobs), "observables": ", ".join(step.observables),
+           "n": after["n"], "rms_before": before["rms"], "rms_after": after["rms"], "AIC_before": before["AIC"],
+           "AIC_after": after["AIC"], "BIC_before": before["BIC"], "BIC_after": after["BIC"],
+           "evaluations": int(sol.nfev), "status": sol.message,
+           "values": ", ".join(f"{k.name} = {_fmt(new[k.name])}" + (f" (± {_fmt(s)}{' in ln' if k.log else ''})"
+                                                                    if np.isfinite(s) else "")
+                               for k, s in zip(knobs, se, strict=True))}
+    return new, row
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def calibrate(ev: Evaluator, measured: pd.DataFrame, values: dict, steps: list[Step], sigma=None,
+              max_evals: int = 12, on_step=None) -> Calibration:
+    """Run the steps in turn from ``values`` (see the module text); ``on_step(row)`` after each."""
+    rows = []
+    fitted: set[str] = set()
+    for step in steps:
+        missing = [n for n in step.knobs if n not in values]
+        if missing:
+            raise CalibrationError(f"step {step.name}: no start value for {', '.join(missing)}")
+        values, row = _fit_step(ev, measured, values, step, sigma, max_evals, len(fitted))
+        fitted |= set(step.knobs)
+        rows.append(row)
+        if on_step:
+            on_step(row)
+    final = residuals(measured, ev.observe(values, "final"), sigma)
+    return Calibration(values, pd.DataFrame(rows), final)
+
+
+# --- diagnose at the DEM level ------------------------------------------------------------------------
+
+def candidates_of(base_cfg: Config, names=None) -> list:
+    """The DEM-level effects a model lacks (all but those it holds at a dose), or those named."""
+    from . import dem_effects
+    from . import effects as fx
+
+    if names:
+        out = [fx.get(n, "--candidates") for n in names]
+        bad = [e.name for e in out if e.level != "dem"]
+        if bad:
+            raise CalibrationError(f"--candidates {', '.join(bad)}: not DEM-level effects")
+        return out
+    return [e for e in fx.at_level("dem") if e.is_absent(dem_effects.values_in(e.name, base_cfg))]
+
+
+@dataclass
+class DemDiagnosis:
+    table: pd.DataFrame
+    baseline: dict
+    threshold: float
+    explanation: list[str]
+    residuals: pd.DataFrame
+
+
+def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[str], candidates: list,
+                 dose_fraction: float = 0.5, alpha: float = 0.01, sigma=None) -> DemDiagnosis:
+    """Rank the candidate effects by the score test on finite-difference sensitivities of real runs."""
+    from .analysis.compare import lm_scores
+    from .dem_effects import values_in
+
+    if not 0 < alpha < 1:
+        raise CalibrationError(f"--alpha {alpha:g}: allowed > 0 and < 1")
+    if not 0 < dose_fraction <= 1:
+        raise CalibrationError(f"--dose {dose_fraction:g}: allowed > 0 and <= 1 (a fraction of the typical dose)")
+    if not own:
+        raise CalibrationError("diagnose: name at least one own knob of the model (its re-adjustment is the "
+                               "restricted fit)")
+    keys = ["test_id", "observable", "x"]
+    base_obs = ev.observe(values, "diagnose: model")
+    res = residuals(measured, base_obs, sigma)
+    sig = res.set_index(keys)["sigma"]
+
+    def sens(obs: pd.DataFrame, h: float) -> np.ndarray:
+        a = res[keys].merge(base_obs, on=keys, how="left")
+        b = res[keys].merge(obs, on=keys, how="left")
+        d = np.empty(len(res))
+        for name in res["observable"].unique():
+            s = (res["observable"] == name).to_numpy()
+            d[s] = _transform(name, b.loc[s, "model"]) - _transform(name, a.loc[s, "model"])
+        return d / sig.reindex(pd.MultiIndex.from_frame(res[keys])).to_numpy(float) / h
+
+    X, own_used = [], []
+    for n in own:
+        k = knob(n)
+        v = dict(values)
+        v[n] = k.from_x(1.0, values[n])
+        if v[n] > k.hi:
+            v[n] = k.from_x(-1.0, values[n])
+        X.append(sens(ev.observe(v, f"diagnose: {n}"), 1.0 if v[n] > values[n] else -1.0))
+        own_used.append(n)
+    y = res["weighted"].to_numpy(float)
+    X = np.column_stack(X)
+    cand, doses = {}, {}
+    cfg = from_dict(apply(ev.base, values))
+    for eff in candidates:
+        p = eff.params[0]
+        now = values_in(eff.name, cfg)[p.name]
+        if p.lo is not None and p.default == p.lo < 0 <= p.dose and now == p.default:
+            dose = p.dose / dose_fraction  # a cap whose absent value is "no cap" (negative): a weaker cap is higher
+        else:
+            dose = now + dose_fraction * (p.dose - p.default)
+        v = dict(values)
+        v[f"{eff.name}.{p.name}"] = dose
+        cand[eff.name] = sens(ev.observe(v, f"diagnose: {eff.name}"), 1.0)
+        doses[eff.name] = (p.name, now, dose)
+    sc = lm_scores(y, X, cand)
+    m = int(sc["testable"].sum())
+    threshold = alpha / m if m else alpha
+    rows = []
+    eff_by = {e.name: e.params[0] for e in candidates}
+    for r in sc.itertuples():
+        pname, now, dose = doses[r.candidate]
+        c = r.coef[0] if r.testable else math.nan
+        rows.append({"effect": r.candidate, "param": pname, "dose": dose, "lm": r.lm, "p_value": r.p_value,
+                     "log_p": r.log_p, "explained": r.explained, "coef": c,
+                     "suggested": _clip(now + c * (dose - now), eff_by[r.candidate]) if np.isfinite(c) else math.nan,
+                     "testable": bool(r.testable), "significant": bool(r.testable and r.p_value < threshold)})
+    table = pd.DataFrame(rows)
+    if len(table):
+        order = np.lexsort((-table["lm"].fillna(0.0).to_numpy(),
+                            np.where(table["testable"], table["log_p"].fillna(0.0), np.inf)))
+        table = table.iloc[order].reset_index(drop=True)
+        table.insert(0, "rank", [i + 1 if t else None for i, t in enumerate(table["testable"])])
+    base = criteria(y, len(own_used)) | {"own": ", ".join(own_used)}
+    beta, *_ = np.linalg.lstsq(X, y, rcond=None)
+    base["rms_readjusted"] = float(np.sqrt(np.mean((y - X @ beta) ** 2)))
+    diag = DemDiagnosis(table, base, threshold, [], res)
+    diag.explanation = _explain(diag, alpha, m)
+    return diag
+
+
+def _clip(v: float, p) -> float:
+    """A linearised suggestion, inside the parameter's range."""
+    lo = -math.inf if p.lo is None else p.lo
+    hi = math.inf if p.hi is None else p.hi
+    return float(min(max(v, lo), hi))
+
+
+def _explain(d: DemDiagnosis, alpha: float, m: int) -> list[str]:
+    from . import effects as fx
+
+    b = d.baseline
+    out = [f"weighted rms error {b['rms']:.3g} over {b['n']} observables as the model stands, "
+           f"{b['rms_readjusted']:.3g} once its own knobs ({b['own'] or 'none'}) re-adjust linearly."]
+    t = d.table.loc[d.table["testable"]] if len(d.table) else d.table
+    if t.empty:
+        out.append("No candidate effect can be tested on these measurements.")
+        return out
+    first = t.iloc[0]
+    level = f"at the {alpha:g} level, Bonferroni over {m} candidates (p < {d.threshold:.2g})"
+    if not first["significant"]:
+        out.append(f"Nothing significant is missing {level}: the strongest candidate, {first['effect']}, explains "
+                   f"{100 * first['explained']:.1f} % of the residual (p = {first['p_value']:.2g}).")
+        return out
+    eff = fx.get(first["effect"])
+    out.append(f"Missing: {eff.name} (p = {first['p_value']:.2g}, significant {level}); it explains "
+               f"{100 * first['explained']:.0f} % of the residual left after the model's own knobs re-adjust, and the "
+               f"linearised fit puts its {first['param']} near {first['suggested']:.3g}. {eff.explain} "
+               f"Physics: {eff.physics} Add it: liqdem calibrate ... --with {eff.name}.")
+    return out
+
+
+def settings_dict(s: Settings) -> dict:
+    return asdict(s)
+
+
+# --- synthetic measurements made by the DEM -------------------------------------------------------
+
+def synthetic_plan(pressures, strains, cycles: int, monotonic_pct: float | None) -> list[PlanTest]:
+    """The tests of a DEM-made measurement set: a cyclic test of ``cycles`` cycles at every (pressure,
+    amplitude), and a monotonic compression to ``monotonic_pct`` at every pressure (None: none)."""
+    plan = []
+    for p0 in pressures:
+        for eps in strains:
+            plan.append(PlanTest(f"cyc-{p0:g}kPa-{eps:g}pct", "cyclic", float(p0), float(eps), int(cycles)))
+        if monotonic_pct:
+            top = float(monotonic_pct)
+            plan.append(PlanTest(f"mono-{p0:g}kPa", "monotonic", float(p0), top, 0,
+                                 tuple(f * top for f in BACKBONE_FRACTIONS)))
+    return plan
+
+
+def synthesize(ev: Evaluator, values: dict, out: str | Path, noise: float = 0.0, noise_seed: int = 0) -> list[Path]:
+    """Measurement files made by the DEM at ``values`` for the evaluator's plan (its first seed):
+    ``cyclic.csv`` (every cyclic test's time series, one block per test_id) and ``monotonic.csv``,
+    with the nominal ``p0_kPa``; ``truth.toml`` records the configuration that made them.
+
+    ``noise``: each test's q is multiplied by exp(z), z ~ N(0, noise) drawn per test from
+    ``noise_seed`` (the scatter of strength and stiffness between specimens; ratios such as the
+    loop asymmetry and the cycle of liquefaction are kept)."""
+    import tomli_w
+
+    from .store import _plain, write_atomic, write_csv
+
+    out = Path(out)
+    rng = np.random.default_rng(noise_seed)
+    factors = {}
+    blocks: dict[str, list[pd.DataFrame]] = {"cyclic": [], "monotonic": []}
+    for test in ev.plan:
+        rec = ev.run_test(values, test, ev.settings.seed, "synthesize")
+        ev.records.append({"evaluation": 1, "knobs": json.dumps(values, sort_keys=True),
+                           **{k: v for k, v in rec.items() if k != "backbone"}})
+        ts = pd.read_csv(ev.root / rec["run_dir"] / "timeseries.csv")
+        cols = ["t_s", "eps_zz_pct", "q_kPa", "p_kPa"] if test.kind == "cyclic" else \
+            ["eps_zz_pct", "q_kPa", "eps_v_pct", "p_kPa"]
+        t = ts[cols].copy()
+        factors[test.test_id] = float(np.exp(rng.normal(0.0, noise))) if noise > 0 else 1.0
+        t["q_kPa"] *= factors[test.test_id]
+        t.insert(0, "test_id", test.test_id)
+        t["p0_kPa"] = test.p0_kPa
+        blocks[test.kind].append(t)
+    ev.save_records()
+    written = []
+    out.mkdir(parents=True, exist_ok=True)
+    for kind, parts in blocks.items():
+        if parts:
+            write_csv(out / f"{kind}.csv", pd.concat(parts, ignore_index=True))
+            written.append(out / f"{kind}.csv")
+    truth = {"values": values, "settings": asdict(ev.settings), "noise": noise, "noise_seed": noise_seed,
+             "q_factors": factors, "config": apply(ev.base, values)}
+    write_atomic(out / "truth.toml", tomli_w.dumps(_plain(truth)).encode())
+    return written

@@ -1,0 +1,372 @@
+"""``liqdem calibrate`` and the DEM level of ``compare``, ``diagnose`` and ``synth``: the grain-scale
+model fitted to measurements by real DEM runs (thin click commands over :mod:`liqdem.calibration`).
+
+A calibration folder (``-o DIR``) holds ``run.toml`` (kind ``calibrate``: the inputs, the settings,
+the steps, the fitted knobs and the cost), ``calibrated.toml`` (the fitted model as a liqdem
+configuration: ``liqdem cyclic --config DIR/calibrated.toml``), ``steps.csv``, ``residuals.csv``,
+``evaluations.csv`` (every DEM run evaluated, with its observables and cost) and ``runs/`` (the DEM
+runs). Given as MODEL to ``liqdem compare`` or ``liqdem diagnose`` it is the DEM model: its knobs
+are run at the measurements' tests with its settings and specimens (new runs go into its
+``runs/``). Tables go to stdout, progress and verdicts to stderr; bad input: one ``error:`` line,
+exit 2, nothing written.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from .cli_analysis import FORMATS, _bad, _emit, _guard, _note, _records
+
+SETTING_OPTIONS = (  # option, Settings field, type, help
+    ("--particles", "particles", int, "particles per specimen"),
+    ("--specimens", "specimens", int, "specimens (seeds) per test; observables are their mean"),
+    ("--seed", "seed", int, "first specimen seed"),
+    ("--rate-factor", "rate_factor", float, "loading rate as a multiple of the configuration's"),
+    ("--max-cycles", "max_cycles", int, "cycle cap of a DEM cyclic test"),
+    ("--cycles-factor", "cycles_factor", float, "a cyclic test runs to this multiple of the measured N_U"),
+    ("--void-ratio-tolerance", "void_ratio_tolerance", float, "accepted |e - target| of the specimens"),
+)
+
+
+def _settings_options(fn):
+    from .calibration import Settings
+
+    d = Settings()
+    for opt, name, typ, text in reversed(SETTING_OPTIONS):
+        fn = click.option(opt, name, type=typ, default=None, help=f"{text} [{getattr(d, name)!r}]")(fn)
+    return fn
+
+
+def _settings(given: dict, start: dict | None = None):
+    from .calibration import Settings
+
+    vals = dict(start or {})
+    vals.update({k: v for k, v in given.items() if v is not None})
+    return _guard(Settings(**vals).check)
+
+
+def _sigma(items) -> dict:
+    from .calibration import SIGMA
+
+    out = {}
+    for item in items:
+        for part in str(item).split(","):
+            k, eq, v = part.partition("=")
+            k = k.strip()
+            if not eq or k not in SIGMA:
+                raise _bad(f"--sigma {part}: expected OBSERVABLE=VALUE with OBSERVABLE one of {', '.join(SIGMA)}")
+            try:
+                val = float(v)
+            except ValueError:
+                raise _bad(f"--sigma {part}: {v!r} is not a number") from None
+            if not val > 0:
+                raise _bad(f"--sigma {part}: must be > 0")
+            out[k] = val
+    return out
+
+
+def _measurements(measurements, kind, columns, units):
+    from . import measurements as M
+
+    if not measurements:
+        raise _bad("MEASUREMENTS: give at least one measurement file")
+    return _guard(M.load, list(measurements), kind=kind, columns=list(columns), units=list(units))
+
+
+def is_calibration(spec) -> bool:
+    p = Path(str(spec))
+    if not (p.is_dir() and (p / "run.toml").exists()):
+        return False
+    from .store import RunDir
+
+    try:
+        return RunDir(p).read().get("kind") == "calibrate"
+    except Exception:  # an unreadable run.toml is the regular loader's error to report
+        return False
+
+
+def _open_calibration(path):
+    """(base config dict, values, settings, fitted knobs, sigma, doc) of a complete calibration folder."""
+    from .store import RunDir
+
+    doc = RunDir(path).read()
+    if doc.get("status") != "complete":
+        raise _bad(f"MODEL {path}: a calibration that is {doc.get('status')}, not complete (re-run its command to "
+                   f"finish it)")
+    cal = doc["calibration"]
+    return cal["base"], {k: float(v) for k, v in cal["values"].items()}, cal["settings"], cal["fitted"], \
+        cal.get("sigma", {}), doc
+
+
+def _echo(line: str) -> None:
+    click.echo(line, err=True)
+
+
+def _cost_line(cost: dict) -> str:
+    return (f"cost: {cost['dem_runs']} DEM runs ({cost['reused_runs']} read back), {cost['wall_s']:.0f} s, "
+            f"{cost['particle_steps'] / 1e6:.1f} M particle-steps")
+
+
+@click.command("calibrate")
+@click.argument("measurements", nargs=-1, metavar="MEASUREMENTS...")
+@click.option("-o", "--output", required=True, type=click.Path(), help="calibration folder (resumed when re-run)")
+@click.option("--config", "config_path", type=click.Path(), help="the model to start from (a liqdem TOML)")
+@click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE", help="override a configuration key")
+@click.option("--start", type=click.Path(), help="start from a calibration folder: its fitted model, settings and "
+                                                 "specimens")
+@click.option("--with", "with_effects", multiple=True, metavar="EFFECT[:param=start]",
+              help="add a DEM-level effect and fit its parameter (from its absent value, or the start given)")
+@click.option("--knobs", metavar="KNOB,...", help="fit these knobs in one step instead of the paper's steps "
+                                                  "(E, friction, eta_r, EFFECT.PARAM)")
+@click.option("--rounds", type=int, default=1, show_default=True, help="repeats of the paper's two steps")
+@click.option("--max-evals", type=int, default=12, show_default=True, help="evaluations per step (each runs "
+                                                                          "every test)")
+@click.option("--sigma", multiple=True, metavar="OBS=VALUE,...", help="scale of an observable's residual")
+@_settings_options
+@click.option("--kind", type=click.Choice(["wohler", "cyclic", "monotonic"]), help="kind of every measurement file")
+@click.option("--columns", multiple=True, metavar="NAME=THEIRS,...", help="as for liqdem compare")
+@click.option("--units", multiple=True, metavar="NAME=UNIT,...", help="as for liqdem compare")
+@click.option("--force", is_flag=True, help="replace a calibration folder")
+@click.option("-q", "--quiet", is_flag=True, help="no line per DEM run")
+@click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
+def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, knobs, rounds, max_evals, sigma,
+                  kind, columns, units, force, quiet, fmt, **settings):
+    """Fit DEM parameters to measurements by real DEM runs (scipy least squares).
+
+    Every measured test is run in the DEM at its condition (smaller specimens and faster loading
+    allowed: --particles, --rate-factor); the knobs move to lower the weighted residuals of N_U, the
+    first cycle's q_max, asymmetry and secant stiffness, and the monotonic backbone. The paper's two
+    steps: E and friction to the backbone and first cycle, then eta_r to N_U; --with EFFECT then fits
+    an added effect's parameter with them. Prints the error, AIC and BIC before and after each step
+    and the cost. Re-running the command resumes: runs done are read back.
+    """
+    from . import calibration as K
+    from .config import load, parse_set
+    from .effects import parse_spec
+    from .store import RunDir, _plain, write_atomic, write_csv
+
+    if rounds < 1:
+        raise _bad(f"--rounds {rounds}: must be >= 1")
+    if max_evals < 1:
+        raise _bad(f"--max-evals {max_evals}: must be >= 1")
+    meas = _measurements(measurements, kind, columns, units)
+    sig = _sigma(sigma)
+    start_doc = None
+    if start:
+        if not is_calibration(start):
+            raise _bad(f"--start {start}: not a calibration folder")
+        if config_path or sets:
+            raise _bad("--start takes the model of the calibration folder; --config and --set cannot be given with it")
+        base, values0, set0, fitted0, sig0, start_doc = _open_calibration(start)
+        cfg = _guard(K.from_dict, K.apply(base, values0))
+        sets_done = _settings(settings, set0)
+        sig = sig0 | sig
+    else:
+        cfg = _guard(load, config_path, _guard(parse_set, sets))
+        base = cfg.to_dict()
+        sets_done = _settings(settings)
+        values0 = {}
+    from . import dem_effects  # noqa: F401
+
+    added, starts = [], {}
+    for spec in with_effects:
+        eff, vals = _guard(parse_spec, spec, "--with", False)
+        if eff.level != "dem":
+            raise _bad(f"--with {spec}: {eff.name} is a {eff.level}-level effect; calibrate adds DEM-level effects "
+                       f"(liqdem effects --level dem)")
+        kn = _guard(K.knob, eff.name)
+        given = ":" in spec
+        if not given and not eff.is_absent(dem_effects.values_in(eff.name, cfg)):
+            raise _bad(f"--with {eff.name}: the model has it already (fit it with --knobs {kn.name})")
+        added.append(kn.name)
+        if given:
+            starts[kn.name] = vals[kn.param]
+    if knobs:
+        names = [k.strip() for k in knobs.split(",") if k.strip()]
+        for n in names:
+            _guard(K.knob, n)
+        steps = [K.Step(f"{', '.join(names + added)} to everything", names + added, list(K.SIGMA))]
+        step_notes = []
+    else:
+        steps, step_notes = None, []
+    plan, plan_notes = _guard(K.plan_of, meas, sets_done, cfg.sample.pressure_kPa)
+    measured = K.measured_observables(meas, plan, cfg.cyclic.delta_f)
+    available = set(measured["observable"])
+    if steps is None:
+        steps, step_notes = K.paper_steps(available, added, rounds)
+    else:
+        steps[0].observables = [o for o in steps[0].observables if o in available]
+    if not steps:
+        raise _bad("nothing to calibrate: " + "; ".join(step_notes))
+    all_knobs = list(dict.fromkeys(n for s in steps for n in s.knobs))
+    values = _guard(K.values_of, cfg, [K.knob(n) for n in all_knobs])
+    values.update({n: v for n, v in values0.items()})
+    values.update(starts)
+    inputs = {"measurements": [str(m) for m in measurements], "steps": [s.name for s in steps],
+              "start": str(start) if start else "", "values0": values, "settings": K.asdict(sets_done),
+              "sigma": sig, "max_evals": max_evals}
+    run = RunDir(output)
+    if run.exists() and not force:
+        doc = run.read()
+        if doc.get("kind") != "calibrate":
+            raise _bad(f"-o {output}: holds a {doc.get('kind')} run; choose another folder or pass --force")
+        if doc.get("status") == "complete":
+            raise _bad(f"-o {output}: holds a complete calibration; choose another folder or pass --force")
+        if json.dumps(_plain(doc.get("inputs", {})), sort_keys=True) != json.dumps(_plain(inputs), sort_keys=True):
+            raise _bad(f"-o {output}: holds an interrupted calibration of other inputs; pass --force to replace it")
+        run.update(status="running")
+        _echo(f"resuming the calibration in {output}: DEM runs done before are read back")
+    else:
+        from .config import from_dict
+
+        run = _guard(RunDir.create, output, "calibrate", from_dict(base), force=force, extra={"inputs": inputs})
+    for n in (*plan_notes, *step_notes, *meas.notes):
+        _note(n)
+    ev = K.Evaluator(output, base, sets_done, plan, message=None if quiet else (lambda s: _echo(f"  run {s}")),
+                     delta_f=cfg.cyclic.delta_f)
+    _echo(f"{len(plan)} tests x {sets_done.specimens} specimens of {sets_done.particles} particles, rate x"
+          f"{sets_done.rate_factor:g}; steps: " + "; ".join(s.name for s in steps))
+
+    def on_step(row):
+        _echo(f"step {row['step']}: weighted rms {row['rms_before']:.3g} -> {row['rms_after']:.3g}, BIC "
+              f"{row['BIC_before']:.1f} -> {row['BIC_after']:.1f} ({row['evaluations']} evaluations): "
+              f"{row['values']}")
+
+    try:
+        cal = _guard(K.calibrate, ev, measured, values, steps, sig, max_evals, on_step)
+    except BaseException as exc:
+        if not isinstance(exc, click.ClickException):
+            run.update(status="interrupted", reason=f"{type(exc).__name__}: {exc}")
+        else:
+            run.update(status="failed", reason=str(exc.message))
+        raise
+    first = cal.steps.iloc[0]
+    last = cal.steps.iloc[-1]
+    fitted = list(dict.fromkeys(n for s in steps for n in s.knobs))
+    final_cfg = K.apply(base, cal.values)
+    write_atomic(Path(output) / "calibrated.toml", __import__("tomli_w").dumps(_plain(final_cfg)).encode())
+    write_csv(Path(output) / "steps.csv", cal.steps)
+    write_csv(Path(output) / "residuals.csv", cal.residuals)
+    cost = ev.cost()
+    by_obs = K.summary_by_observable(cal.residuals)
+    run.finish({"rms_before": float(first["rms_before"]), "rms_after": float(last["rms_after"]),
+                "BIC_before": float(first["BIC_before"]), "BIC_after": float(last["BIC_after"]),
+                "AIC_before": float(first["AIC_before"]), "AIC_after": float(last["AIC_after"]), **cost},
+               calibration={"base": base, "values": cal.values, "settings": K.asdict(sets_done), "fitted": fitted,
+                            "sigma": sig, "plan": [K.asdict(t) for t in plan]},
+               by_observable=_records(by_obs))
+    _echo(f"weighted rms {first['rms_before']:.3g} -> {last['rms_after']:.3g}; AIC {first['AIC_before']:.1f} -> "
+          f"{last['AIC_after']:.1f}; BIC {first['BIC_before']:.1f} -> {last['BIC_after']:.1f} "
+          f"({len(fitted)} knobs: {', '.join(fitted)})")
+    _echo(_cost_line(cost))
+    _echo(f"calibrated model: {Path(output) / 'calibrated.toml'} (liqdem cyclic --config ...); compare or diagnose "
+          f"with MODEL {output}")
+    rows = _records(cal.steps[["step", "n", "rms_before", "rms_after", "AIC_after", "BIC_before", "BIC_after",
+                               "evaluations", "values"]])
+    _emit(rows, fmt, "calibration steps (weighted residuals)")
+
+
+def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt) -> None:
+    """``liqdem compare CALIBRATION MEASUREMENTS``: the DEM model run at the measured tests."""
+    from . import calibration as K
+
+    base, values, set0, fitted, sig, _ = _open_calibration(model_spec)
+    meas = _measurements(measurements, kind, columns, units)
+    settings = _settings({}, set0)
+    cfg = K.from_dict(K.apply(base, values))
+    plan, notes = _guard(K.plan_of, meas, settings, cfg.sample.pressure_kPa)
+    for n in (*notes, *meas.notes):
+        _note(n)
+    ev = K.Evaluator(model_spec, base, settings, plan, message=lambda s: _echo(f"  run {s}"),
+                     delta_f=cfg.cyclic.delta_f)
+    measured = K.measured_observables(meas, plan, cfg.cyclic.delta_f)
+    res = K.residuals(measured, _guard(ev.observe, values, "compare"), sig)
+    crit = K.criteria(res["weighted"], len(fitted))
+    by = K.summary_by_observable(res)
+    _echo(f"model: DEM calibration {model_spec} ({', '.join(f'{k} = {v:.4g}' for k, v in values.items())})")
+    _echo(f"weighted rms {crit['rms']:.3g} over {crit['n']} observables of {len(plan)} tests; worst: "
+          + ", ".join(f"{r.observable} (rms {r.rms:.3g}, bias {r.bias:+.3g})"
+                      for r in by.sort_values("rms_weighted", ascending=False).head(2).itertuples()))
+    by_p = res.groupby("p0_kPa")["weighted"].apply(lambda w: float((w**2).mean() ** 0.5))
+    if len(by_p) > 1:
+        _echo("weighted rms by pressure: " + ", ".join(f"{p:g} kPa {v:.3g}" for p, v in by_p.items()))
+    _echo(_cost_line(ev.cost()))
+    if per_test:
+        cols = ["test_id", "observable", "x", "p0_kPa", "strain_amp_pct", "measured", "model", "error", "weighted"]
+        _emit(_records(res[cols]), fmt, "DEM model against the measurements, per test")
+    else:
+        _emit(_records(by), fmt, "DEM model against the measurements, by observable")
+
+
+def dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidates, dose, fmt) -> None:
+    """``liqdem diagnose CALIBRATION MEASUREMENTS``: finite-difference sensitivities of real runs."""
+    from . import calibration as K
+
+    base, values, set0, fitted, sig, _ = _open_calibration(model_spec)
+    meas = _measurements(measurements, kind, columns, units)
+    settings = _settings({}, set0)
+    cfg = K.from_dict(K.apply(base, values))
+    plan, notes = _guard(K.plan_of, meas, settings, cfg.sample.pressure_kPa)
+    for n in (*notes, *meas.notes):
+        _note(n)
+    names = [c.strip() for c in candidates.split(",") if c.strip()] if candidates else None
+    cands = _guard(K.candidates_of, cfg, names)
+    ev = K.Evaluator(model_spec, base, settings, plan, message=lambda s: _echo(f"  run {s}"),
+                     delta_f=cfg.cyclic.delta_f)
+    measured = K.measured_observables(meas, plan, cfg.cyclic.delta_f)
+    own = [k for k in fitted if k in K.BASE_KNOBS or "." in k]
+    _echo(f"model: DEM calibration {model_spec}; own knobs {', '.join(own)}; candidates "
+          f"{', '.join(c.name for c in cands)}; {len(plan)} tests, {1 + len(own) + len(cands)} evaluations")
+    d = _guard(K.diagnose_dem, ev, measured, values, own, cands, dose, alpha, sig)
+    for line in d.explanation:
+        _echo(line)
+    _echo(_cost_line(ev.cost()))
+    rows = _records(d.table.drop(columns=["log_p"]))
+    _emit(rows, fmt, f"DEM-level candidate effects (alpha {alpha:g}, Bonferroni: p < {d.threshold:.2g})")
+
+
+def dem_synth(output, config_path, sets, effect_specs, pressures, strains, cycles, monotonic, seed, noise, force,
+              fmt, settings) -> None:
+    """``liqdem synth --level dem``: measurement files made by DEM runs with hidden effects."""
+    from . import calibration as K
+    from . import dem_effects  # noqa: F401
+    from .config import load, parse_set
+    from .effects import parse_spec
+
+    out = Path(output)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
+        raise _bad(f"-o {output}: exists and is not an empty folder; pass --force to write into it")
+    if cycles < 1:
+        raise _bad(f"--cycles {cycles}: must be >= 1")
+    if not noise >= 0:
+        raise _bad(f"--noise {noise:g}: must be >= 0")
+    cfg = _guard(load, config_path, _guard(parse_set, sets))
+    base = cfg.to_dict()
+    sets_done = _settings(settings | {"seed": seed})
+    values = {}
+    for spec in effect_specs:
+        eff, vals = _guard(parse_spec, spec, "--effect", True)
+        if eff.level != "dem":
+            raise _bad(f"--effect {spec}: {eff.name} is a {eff.level}-level effect; --level dem takes DEM-level "
+                       f"effects (liqdem effects --level dem)")
+        for p in eff.params:
+            values[f"{eff.name}.{p.name}"] = vals[p.name]
+    plan = K.synthetic_plan(pressures, strains, cycles, monotonic)
+    ev = K.Evaluator(out / "dem", base, sets_done, plan, message=lambda s: _echo(f"  run {s}"),
+                     delta_f=cfg.cyclic.delta_f)
+    files = _guard(K.synthesize, ev, values, out, noise, seed)
+    _echo(f"wrote {', '.join(str(f.name) for f in files)} and truth.toml in {output} (DEM runs in {out / 'dem'})")
+    _echo(_cost_line(ev.cost()))
+    _emit([{"folder": str(output), "tests": len(plan), "effects": ", ".join(f"{k} = {v:g}" for k, v in values.items())
+            or "none", "particles": sets_done.particles, "seed": seed, "noise": noise}], fmt, "DEM-made measurements")
+
+
+COMMANDS = (calibrate_cmd,)
+
+
+def register(group: click.Group) -> None:
+    for cmd in COMMANDS:
+        group.add_command(cmd)

@@ -1,0 +1,176 @@
+"""DEM-level calibration (liqdem.calibration): knobs, the test plan, observables, residuals and
+criteria by hand, and the command line's bad input. The DEM runs themselves are in
+test_calibration_dem.py."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from liqdem import calibration as K
+from liqdem import measurements as M
+from liqdem.cli import main
+from liqdem.config import load
+
+
+def test_base_knobs_map_to_their_keys():
+    base = load(None).to_dict()
+    d = K.apply(base, {"E": 4e8, "friction": 20.0, "eta_r": 0.3})
+    assert d["material"]["young_Pa"] == 4e8
+    assert d["material"]["friction_deg"] == 20.0
+    assert d["material"]["rolling_limit"] == 0.3 and d["material"]["rolling"] is True
+    assert base["material"]["young_Pa"] == 6e8  # the base is not changed
+
+
+def test_effect_knobs_go_through_the_registry():
+    base = load(None).to_dict()
+    d = K.apply(base, {"hertz.alpha": 0.4, "k0-fabric.k0": 0.6})
+    assert d["material"]["stiffness_exponent"] == 0.4
+    assert d["sample"]["k0"] == 0.6 and d["sample"]["k0_unload"] is True  # unload stays as the model has it
+    assert K.knob("hertz").name == "hertz.alpha"  # an effect's first parameter
+    k = K.knob("k0-fabric.k0")
+    assert k.step == pytest.approx(0.1)  # 0.2 of the way from absent (1) to the typical dose (0.5)
+    assert K.values_of(load(None), [K.knob("E"), K.knob("hertz.alpha")]) == {"E": 6e8, "hertz.alpha": 0.0}
+
+
+def test_log_knob_units():
+    k = K.knob("E")
+    assert k.from_x(1.0, 6e8) == pytest.approx(6e8 * math.exp(0.1))
+    assert k.to_x(6e8 * math.exp(-0.3), 6e8) == pytest.approx(-3.0)
+    f = K.knob("friction")
+    assert f.from_x(2.0, 17.0) == pytest.approx(19.0)
+
+
+@pytest.mark.parametrize("name, words", [
+    ("young", "unknown; allowed E, friction, eta_r"),
+    ("pressure", "regression-level effect"),
+    ("hertz.beta", "has no parameter 'beta'; it has alpha"),
+])
+def test_bad_knobs(name, words):
+    with pytest.raises(K.CalibrationError, match=words):
+        K.knob(name)
+
+
+def test_knob_range_is_checked():
+    with pytest.raises(K.CalibrationError, match="knob hertz.alpha = 1.5: allowed 0 .. 1"):
+        K.apply(load(None).to_dict(), {"hertz.alpha": 1.5})
+
+
+def test_continuous_n_u_has_the_integer_n_u_as_ceiling():
+    q = [100.0, 60.0, 30.0, 14.0, 6.0]
+    n = K.n_u_continuous(q, 0.1)
+    assert M.liquefaction_cycle(q, 0.1) == 5
+    assert n == pytest.approx(4 + (0.14 - 0.1) / (0.14 - 0.06))  # 4.5: half way from cycle 4 to 5
+    assert math.ceil(n) == 5
+    assert K.n_u_continuous([100.0, 50.0, 20.0], 0.1) is None
+    # continuous: a q_max that creeps down towards the threshold moves N_U smoothly towards the next cycle
+    ns = [K.n_u_continuous([100.0, 50.0, 10.0 + d, 5.0], 0.1) for d in (0.0, 1.0, 2.0, 3.0)]
+    assert np.all(np.diff(ns) > 0) and ns[0] == pytest.approx(3.0)
+
+
+def _meas(tmp_path):
+    t = np.linspace(0, 3, 301)
+    eps = 0.1 * np.sin(2 * np.pi * t)
+    q = 50 * np.sin(2 * np.pi * t) * np.exp(-0.8 * t)
+    cyc = pd.DataFrame({"test_id": "c1", "t_s": t, "eps_zz_pct": eps, "q_kPa": q, "p_kPa": 100 - 10 * t,
+                        "p0_kPa": 100.0})
+    cyc.to_csv(tmp_path / "cyclic.csv", index=False)
+    e = np.linspace(0, 0.5, 51)
+    mono = pd.DataFrame({"test_id": "m1", "eps_zz_pct": e, "q_kPa": 200 * e / (0.1 + e), "p_kPa": 99.7})
+    mono.to_csv(tmp_path / "monotonic.csv", index=False)
+    pd.DataFrame({"p0_kPa": [200.0], "strain_amp_pct": [0.22], "N_U": [4]}).to_csv(tmp_path / "w.csv", index=False)
+    return M.load([tmp_path / "cyclic.csv", tmp_path / "monotonic.csv", tmp_path / "w.csv"])
+
+
+def test_plan_of_the_measurements(tmp_path):
+    meas = _meas(tmp_path)
+    plan, notes = K.plan_of(meas, K.Settings(max_cycles=6, cycles_factor=2.0), 100.0)
+    by = {t.test_id: t for t in plan}
+    assert by["c1"].kind == "cyclic" and by["c1"].p0_kPa == 100.0 and by["c1"].strain_pct == 0.1
+    assert by["c1"].cycles == 3  # not liquefied: as many cycles as the series has
+    assert by["w-1"].cycles == 6 and any("capped" in n for n in notes)  # 2 x 4 = 8, capped at 6
+    m = by["m1"]
+    assert m.kind == "monotonic" and m.p0_kPa == 99.7 and m.strain_pct == 0.5
+    assert m.points == pytest.approx(tuple(0.5 * f for f in K.BACKBONE_FRACTIONS))
+    obs = K.measured_observables(meas, plan)
+    assert set(obs.loc[obs["test_id"] == "c1", "observable"]) == {"q_max_1_kPa", "asymmetry_1", "secant_1_MPa"}
+    assert obs.loc[obs["test_id"] == "w-1", "observable"].tolist() == ["N_U"]
+    bb = obs.loc[obs["test_id"] == "m1"]
+    assert bb["measured"].to_numpy() == pytest.approx(200 * bb["x"] / (0.1 + bb["x"]), rel=1e-2)  # linear between rows
+
+
+def test_residuals_and_criteria_by_hand():
+    measured = pd.DataFrame({"test_id": ["a", "a", "b"], "observable": ["N_U", "asymmetry_1", "q_backbone_kPa"],
+                             "x": [0.0, 0.0, 0.1], "measured": [10.0, 0.8, 50.0]})
+    model = pd.DataFrame({"test_id": ["a", "a", "b"], "observable": ["N_U", "asymmetry_1", "q_backbone_kPa"],
+                          "x": [0.0, 0.0, 0.1], "model": [5.0, 0.9, 55.0], "censored": False})
+    r = K.residuals(measured, model, {"N_U": 0.5})
+    assert r["error"].to_numpy() == pytest.approx([math.log(2.0), -0.1, math.log(50 / 55)])
+    assert r["weighted"].to_numpy() == pytest.approx([math.log(2.0) / 0.5, -0.1 / 0.05, math.log(50 / 55) / 0.05])
+    c = K.criteria(r["weighted"], 2)
+    import statsmodels.api as sm
+
+    # the same likelihood as an OLS fit whose residuals these are (k = 2 parameters)
+    w = r["weighted"].to_numpy()
+    X = np.column_stack([np.ones(3), [0.0, 1.0, 2.0]])
+    y = w + X @ [0.3, -0.2]
+    ols = sm.OLS(y, X).fit()
+    ssr = float(np.sum(ols.resid**2))
+    ours = K.criteria(ols.resid, 2)
+    assert ours["AIC"] == pytest.approx(ols.aic) and ours["BIC"] == pytest.approx(ols.bic)
+    assert ours["SSR"] == pytest.approx(ssr)
+    assert c["rms"] == pytest.approx(float(np.sqrt(np.mean(w**2))))
+
+
+def test_paper_steps_follow_the_data():
+    steps, notes = K.paper_steps({"N_U", "q_backbone_kPa"}, ["hertz.alpha"], rounds=2)
+    assert [s.knobs for s in steps] == [["E", "friction"], ["eta_r"], ["E", "friction"], ["eta_r"],
+                                        ["hertz.alpha", "E", "friction", "eta_r"]]
+    assert steps[1].observables == ["N_U"] and notes == []
+    steps, notes = K.paper_steps({"N_U"}, [])
+    assert [s.knobs for s in steps] == [["eta_r"]] and "E and friction stay as given" in notes[0]
+
+
+@pytest.mark.parametrize("value, words", [
+    ({"particles": 10}, "--particles 10: allowed an integer >= 50"),
+    ({"rate_factor": 0.0}, "--rate-factor 0.0: allowed a number > 0"),
+    ({"cycles_factor": 0.5}, "--cycles-factor 0.5: allowed >= 1"),
+])
+def test_bad_settings(value, words):
+    with pytest.raises(K.CalibrationError, match=words):
+        K.Settings(**value).check()
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--knobs", "young"], "knob 'young': unknown"),
+    (["--with", "pressure"], "regression-level effect"),
+    (["--with", "rolling"], "the model has it already"),
+    (["--sigma", "N_U=-1"], "--sigma N_U=-1: must be > 0"),
+    (["--sigma", "speed=1"], "expected OBSERVABLE=VALUE"),
+    (["--particles", "10"], "--particles 10: allowed an integer >= 50"),
+    (["--rounds", "0"], "--rounds 0: must be >= 1"),
+])
+def test_calibrate_bad_input_is_one_line_and_writes_nothing(tmp_path, args, words):
+    _meas(tmp_path)
+    out = tmp_path / "cal"
+    res = CliRunner().invoke(main, ["calibrate", str(tmp_path / "monotonic.csv"), "-o", str(out), *args])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:") and words in lines[0], res.output
+    assert not out.exists()
+
+
+def test_calibrate_needs_measurements(tmp_path):
+    res = CliRunner().invoke(main, ["calibrate", "-o", str(tmp_path / "cal")])
+    assert res.exit_code == 2 and "give at least one measurement file" in res.output
+
+
+def test_dem_only_options_are_refused_at_the_regression_level(tmp_path):
+    res = CliRunner().invoke(main, ["synth", "-o", str(tmp_path / "s"), "--particles", "300"])
+    assert res.exit_code == 2 and "only with --level dem" in res.output
+    res = CliRunner().invoke(main, ["diagnose", "builtin:table7", "builtin:paper", "--candidates", "hertz"])
+    assert res.exit_code == 2 and "only for a calibration folder" in res.output
