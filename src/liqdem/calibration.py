@@ -735,6 +735,8 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
         rows.append({"effect": r.candidate, "param": pname, "dose": dose, "lm": r.lm, "p_value": r.p_value,
                      "log_p": r.log_p, "explained": r.explained, "coef": c,
                      "suggested": _clip(now + c * (dose - now), eff_by[r.candidate]) if np.isfinite(c) else math.nan,
+                     "physical": bool(np.isfinite(c) and _clip(now + c * (dose - now), eff_by[r.candidate])
+                                      == now + c * (dose - now)),
                      "testable": bool(r.testable), "significant": bool(r.testable and r.p_value < threshold)})
     table = pd.DataFrame(rows)
     if len(table):
@@ -767,8 +769,14 @@ def _explain(d: DemDiagnosis, alpha: float, m: int) -> list[str]:
     if t.empty:
         out.append("No candidate effect can be tested on these measurements.")
         return out
-    first = t.iloc[0]
     level = f"at the {alpha:g} level, Bonferroni over {m} candidates (p < {d.threshold:.2g})"
+    reverse = t.loc[t["significant"] & ~t["physical"]]
+    if len(reverse):
+        out.append("Significant but of the wrong sign (the fit would need the effect reversed, beyond its absent "
+                   "value; not a candidate): " + ", ".join(f"{r.effect} (p = {r.p_value:.2g})"
+                                                           for r in reverse.itertuples()) + ".")
+    ok = t.loc[t["physical"] | ~t["significant"]]
+    first = ok.iloc[0] if len(ok) else t.iloc[0]
     if not first["significant"]:
         out.append(f"Nothing significant is missing {level}: the strongest candidate, {first['effect']}, explains "
                    f"{100 * first['explained']:.1f} % of the residual (p = {first['p_value']:.2g}).")
@@ -777,7 +785,8 @@ def _explain(d: DemDiagnosis, alpha: float, m: int) -> list[str]:
     out.append(f"Missing: {eff.name} (p = {first['p_value']:.2g}, significant {level}); it explains "
                f"{100 * first['explained']:.0f} % of the residual left after the model's own knobs re-adjust, and the "
                f"linearised fit puts its {first['param']} near {first['suggested']:.3g}. {eff.explain} "
-               f"Physics: {eff.physics} Add it: liqdem calibrate ... --with {eff.name}.")
+               f"Physics: {eff.physics} Add it: liqdem calibrate MEASUREMENTS --start MODEL --with "
+               f"{eff.name}:{first['param']}={first['suggested']:.4g}.")
     return out
 
 
