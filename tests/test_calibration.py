@@ -174,3 +174,75 @@ def test_dem_only_options_are_refused_at_the_regression_level(tmp_path):
     assert res.exit_code == 2 and "only with --level dem" in res.output
     res = CliRunner().invoke(main, ["diagnose", "builtin:table7", "builtin:paper", "--candidates", "hertz"])
     assert res.exit_code == 2 and "only for a calibration folder" in res.output
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--knobs", "E", "--rounds", "2"], "--rounds 2: repeats the paper's steps"),
+    (["--knobs", ","], "name at least one knob"),
+    (["--with", "hertz", "--with", "hertz:alpha=0.3"], "hertz is given twice"),
+    (["--seed", "-1"], "--seed -1: allowed an integer >= 0"),
+])
+def test_calibrate_more_bad_input(tmp_path, args, words):
+    test_calibrate_bad_input_is_one_line_and_writes_nothing(tmp_path, args, words)
+
+
+def test_a_curve_the_dem_cannot_match_is_bad_input(tmp_path):
+    e = np.linspace(0, 0.5, 51)
+    pd.DataFrame({"eps_zz_pct": e, "q_kPa": -100 * e}).to_csv(tmp_path / "ext.csv", index=False)
+    out = tmp_path / "cal"
+    res = CliRunner().invoke(main, ["calibrate", str(tmp_path / "ext.csv"), "-o", str(out)])
+    assert res.exit_code == 2 and "measured q_backbone_kPa at 0.01 % = -1; its error is a ln ratio" in res.output
+    assert not out.exists()
+
+
+class _FakeEvaluator:
+    """The model's backbone q proportional to E**0.5 (no DEM): enough for the least-squares steps."""
+
+    def __init__(self):
+        self.evaluations = 0
+
+    def observe(self, values, purpose="point"):
+        self.evaluations += 1
+        q = 100.0 * math.sqrt(values["E"] / 6e8)
+        return pd.DataFrame({"test_id": "m", "observable": "q_backbone_kPa", "x": [0.1, 0.2], "model": [q, 2 * q],
+                             "censored": False})
+
+
+def test_calibrate_steps_count_each_knob_once_and_report_every_observable():
+    measured = pd.DataFrame({"test_id": "m", "observable": "q_backbone_kPa", "x": [0.1, 0.2],
+                             "measured": [110.0, 220.0]})
+    steps = [K.Step("E", ["E"], ["q_backbone_kPa"]), K.Step("E again", ["E"], ["q_backbone_kPa"])]
+    cal = K.calibrate(_FakeEvaluator(), measured, {"E": 6e8}, steps, max_evals=20)
+    assert cal.values["E"] == pytest.approx(6e8 * 1.1**2, rel=1e-3)
+    second = cal.steps.iloc[1]
+    # the second step refits the same knob: one fitted parameter, not two
+    assert second["AIC_after"] == pytest.approx(K.criteria(cal.residuals["weighted"], 1)["AIC"])
+    assert cal.start["error"].to_numpy() == pytest.approx([math.log(1.1)] * 2)
+    assert (cal.steps["evaluations"] >= cal.steps["nfev"]).all()
+
+
+def test_n_u_bounds_and_integers():
+    measured = pd.DataFrame({"test_id": ["a", "b"], "observable": ["N_U", "N_U"], "x": [0.0, 0.0],
+                             "measured": [20.0, 5.0]})
+    # a: the model was stopped at 12 cycles without liquefying (a cap under the measured 20): no information;
+    # b: stopped at 12 > 5: a lower bound that already says "too slow", kept
+    model = pd.DataFrame({"test_id": ["a", "b"], "observable": ["N_U", "N_U"], "x": [0.0, 0.0],
+                          "model": [12.0, 12.0], "censored": [True, True]})
+    r = K.residuals(measured, model)
+    assert r["error"].tolist() == pytest.approx([0.0, math.log(5 / 12)])
+
+
+def test_an_integer_n_u_is_the_middle_of_its_cycle(tmp_path):
+    meas = _meas(tmp_path)
+    plan, _ = K.plan_of(meas, K.Settings(), 100.0)
+    obs = K.measured_observables(meas, plan)
+    assert obs.loc[obs["test_id"] == "w-1", "measured"].tolist() == [3.5]  # N_U = 4: the onset in (3, 4]
+
+
+def test_a_cap_suggested_below_zero_is_no_cap():
+    from liqdem import effects as fx
+
+    cap = fx.get("twisting-limit").params[0]
+    assert K._physical(0.3, cap) and not K._physical(-0.5, cap)
+    alpha = fx.get("hertz").params[0]
+    assert K._physical(0.4, alpha) and not K._physical(-0.1, alpha) and not K._physical(1.2, alpha)

@@ -5,8 +5,8 @@ contact parameters (``liqdem calibrate``) and the DEM-level comparison and diagn
 cyclic time series or a Wöhler point is a strain-controlled cyclic test at its confining pressure
 and amplitude (to three significant digits: a time series gives the median of its peak strains;
 run to the measured N_U times ``cycles_factor``, or as many cycles as the time
-series has); a monotonic curve is an undrained compression to its largest strain at its first
-``p_kPa``. Specimens may be smaller and the loading faster than the laboratory's
+series has); a monotonic curve is an undrained compression to its largest strain at its
+``p0_kPa`` (else its first ``p_kPa``). Specimens may be smaller and the loading faster than the laboratory's
 (:class:`Settings`: particles, specimens per test, rate factor); the cost of every run is recorded.
 
 **The observables** (:data:`SIGMA`), the same on both sides: ``N_U`` (interpolated between the
@@ -49,7 +49,7 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +70,10 @@ FIRST_CYCLE = ("q_max_1_kPa", "asymmetry_1", "secant_1_MPa")
 
 class CalibrationError(ConfigError):
     """Measurements, knobs or settings that cannot be calibrated as asked (bad input)."""
+
+
+class RunFailed(RuntimeError):
+    """A DEM run of an evaluation failed (diverged) or no specimen could be made: not bad input."""
 
 
 # --- knobs -------------------------------------------------------------------------------------
@@ -194,7 +198,7 @@ class Settings:
 
     def check(self) -> Settings:
         rules = {"particles": (50, "an integer >= 50"), "specimens": (1, "an integer >= 1"),
-                 "max_cycles": (1, "an integer >= 1")}
+                 "seed": (0, "an integer >= 0"), "max_cycles": (1, "an integer >= 1")}
         for name, (lo, text) in rules.items():
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < lo:
@@ -262,6 +266,9 @@ def plan_of(meas, settings: Settings, default_p0_kPa: float) -> tuple[list[PlanT
             p0 = default_p0_kPa
             notes.append(f"monotonic test {tid}: no p_kPa, run at sample.pressure_kPa = {p0:g}")
         top = float(eps.max())
+        if not top > 0:
+            raise CalibrationError(f"monotonic test {tid}: largest eps_zz_pct {top:g}; the DEM runs a compression, "
+                                   f"allowed a curve that reaches a strain > 0")
         tests.append(PlanTest(str(tid), "monotonic", p0, top, 0, tuple(f * top for f in BACKBONE_FRACTIONS)))
     if not tests:
         raise CalibrationError(f"the measurements ({', '.join(meas.sources)}) hold no test the DEM can run")
@@ -290,15 +297,23 @@ def measured_observables(meas, plan: list[PlanTest], delta_f: float = 0.1) -> pd
             continue
         t = tests.loc[pt.test_id]
         n_u = float(t["N_U"]) if np.isfinite(t["N_U"]) and not t["censored"] else math.nan
+        cont = None
         if pt.test_id in meas.cycles and np.isfinite(n_u):
             cont = n_u_continuous(meas.cycles[pt.test_id]["q_max_kPa"], delta_f)
-            n_u = cont if cont is not None and math.ceil(cont) == round(n_u) else n_u
+            cont = cont if cont is not None and math.ceil(cont) == round(n_u) else None
+        # an integer N_U (a Wöhler point) says the onset fell in (N - 1, N]: its middle, as the continuous one
+        n_u = cont if cont is not None else n_u - 0.5
         if np.isfinite(n_u):
             rows.append(base | {"observable": "N_U", "x": 0.0, "measured": n_u})
         for obs in FIRST_CYCLE:
             v = float(t[obs]) if obs in t and t[obs] is not None else math.nan
             if np.isfinite(v):
                 rows.append(base | {"observable": obs, "x": 0.0, "measured": v})
+    for r in rows:
+        if SIGMA[r["observable"]][0] == "ln ratio" and not r["measured"] > 0:
+            at = f" at {r['x']:.4g} %" if r["observable"] == "q_backbone_kPa" else ""
+            raise CalibrationError(f"test {r['test_id']}: measured {r['observable']}{at} = {r['measured']:g}; its "
+                                   f"error is a ln ratio, allowed > 0")
     return pd.DataFrame(rows, columns=["test_id", "kind", "p0_kPa", "strain_amp_pct", "observable", "x",
                                        "measured"])
 
@@ -317,13 +332,14 @@ class Evaluator:
     """Runs the model (a base configuration with knob values) at the tests of a plan.
 
     ``root``: the folder whose ``runs/`` holds the DEM runs and whose ``evaluations.csv`` lists
-    every evaluated run (rewritten whole after each). ``base``: the nested configuration of the
+    every evaluated run (rewritten whole after each; with ``append``, after the rows it held before,
+    as a compare or diagnose adds to a calibration's). ``base``: the nested configuration of the
     model before the knobs; its material prepares the specimens. ``message``: a callback for one
     line per DEM run.
     """
 
     def __init__(self, root: str | Path, base: dict, settings: Settings, plan: list[PlanTest],
-                 message=None, delta_f: float | None = None):
+                 message=None, delta_f: float | None = None, append: bool = False):
         self.root = Path(root)
         self.base = base
         self.settings = settings.check()
@@ -335,7 +351,7 @@ class Evaluator:
         self._seeds: dict[tuple, int] = {}
         (self.root / "runs").mkdir(parents=True, exist_ok=True)
         old = self.root / "evaluations.csv"
-        self.previous = pd.read_csv(old) if old.exists() and old.stat().st_size else None
+        self.previous = pd.read_csv(old) if append and old.exists() and old.stat().st_size else None
 
     # configurations
 
@@ -373,7 +389,7 @@ class Evaluator:
                 spec = api.cached_specimen(self.specimen_config(cfg))
             except PreparationError as exc:
                 if attempt == 3:
-                    raise CalibrationError(f"test {test.test_id}: no specimen of {self.settings.particles} particles "
+                    raise RunFailed(f"test {test.test_id}: no specimen of {self.settings.particles} particles "
                                            f"at {test.p0_kPa:g} kPa could be made (seeds {seed}..{use}): {exc}") \
                         from None
                 use += 1000
@@ -392,7 +408,8 @@ class Evaluator:
         from .store import RunDir
 
         cfg, spec, used = self._specimen(values, test, seed)
-        key = _hash({"config": cfg.to_dict(), "kind": test.kind, "points": test.points})
+        key = _hash({"config": cfg.to_dict(), "prepared_with": self.specimen_config(cfg).to_dict()["material"],
+                     "kind": test.kind, "points": test.points})
         name = f"{test.kind}-{test.p0_kPa:g}kPa-{test.strain_pct:g}pct-s{used}-{key}"
         path = self.root / "runs" / name
         run = RunDir(path)
@@ -420,7 +437,7 @@ class Evaluator:
                "particle_steps": (int(doc.get("summary", {}).get("steps", 0)) * self.settings.particles
                                   if not reused else 0)}
         if doc.get("status") != "complete":
-            raise CalibrationError(f"test {test.test_id}: the DEM run {path} ended {doc.get('status')}: "
+            raise RunFailed(f"test {test.test_id}: the DEM run {path} ended {doc.get('status')}: "
                                    f"{doc.get('reason', '')}")
         rec.update(self._observe_run(path, test, cfg))
         rec["elapsed_s"] = time.perf_counter() - t0
@@ -471,9 +488,12 @@ class Evaluator:
         from .store import write_csv
 
         table = pd.DataFrame(self.records).reindex(columns=EVAL_COLUMNS + ["elapsed_s"])
+        if self.previous is not None:
+            table = pd.concat([self.previous.reindex(columns=table.columns), table], ignore_index=True)
         write_csv(self.root / "evaluations.csv", table)
 
     def cost(self) -> dict:
+        """What this evaluator ran (not the rows of ``evaluations.csv`` it appended to)."""
         t = pd.DataFrame(self.records)
         if t.empty:
             return {"dem_runs": 0, "reused_runs": 0, "wall_s": 0.0, "particle_steps": 0}
@@ -492,6 +512,12 @@ def residuals(measured: pd.DataFrame, model: pd.DataFrame, sigma: dict | None = 
     for obs in t["observable"].unique():
         sel = (t["observable"] == obs).to_numpy()
         err[sel] = _transform(obs, t.loc[sel, "measured"]) - _transform(obs, t.loc[sel, "model"])
+    if "censored" in t:
+        # a DEM test that has not liquefied when its cycles were over gives a lower bound of N_U: below the
+        # measured N_U (a cycle cap under it) it says nothing, so it adds no error
+        blind = (t["observable"] == "N_U").to_numpy() & t["censored"].fillna(False).astype(bool).to_numpy() & \
+            (t["model"].to_numpy(float) <= t["measured"].to_numpy(float))
+        err[blind] = 0.0
     t["error"] = err
     t["sigma"] = t["observable"].map(sig).astype(float)
     t["weighted"] = t["error"] / t["sigma"]
@@ -557,12 +583,13 @@ def paper_steps(available: set[str], added: list[str], rounds: int = 1) -> tuple
 class Calibration:
     values: dict[str, float]
     steps: pd.DataFrame
-    residuals: pd.DataFrame
-    notes: list[str] = field(default_factory=list)
+    residuals: pd.DataFrame  # every observable at the fitted values
+    start: pd.DataFrame  # every observable at the start values
 
 
 def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, sigma, max_evals: int,
-              fitted_so_far: int):
+              k_before: int, k_after: int):
+    """One step; ``k_before``/``k_after``: the distinct knobs fitted before it and once it is done."""
     from scipy.optimize import least_squares
 
     knobs = [knob(n) for n in step.knobs]
@@ -604,10 +631,11 @@ def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, s
         return J
 
     x0 = np.zeros(len(knobs))
-    before = criteria(resid(x0), fitted_so_far)
+    evaluations0 = ev.evaluations
+    before = criteria(resid(x0), k_before)
     sol = least_squares(resid, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0, xtol=2e-2, ftol=1e-3,
                         max_nfev=max_evals)
-    after = criteria(resid(sol.x), fitted_so_far + len(knobs))
+    after = criteria(resid(sol.x), k_after)
     new = vals(sol.x)
     se = [math.nan] * len(knobs)
     try:
@@ -619,7 +647,7 @@ def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, s
     row = {"step": step.name, "knobs": ", ".join(step.knobs), "observables": ", ".join(step.observables),
            "n": after["n"], "rms_before": before["rms"], "rms_after": after["rms"], "AIC_before": before["AIC"],
            "AIC_after": after["AIC"], "BIC_before": before["BIC"], "BIC_after": after["BIC"],
-           "evaluations": int(sol.nfev), "status": sol.message,
+           "evaluations": ev.evaluations - evaluations0, "nfev": int(sol.nfev), "status": sol.message,
            "values": ", ".join(f"{k.name} = {_fmt(new[k.name])}" + (f" (± {_fmt(s)}{' in ln' if k.log else ''})"
                                                                     if np.isfinite(s) else "")
                                for k, s in zip(knobs, se, strict=True))}
@@ -632,20 +660,25 @@ def _fmt(v: float) -> str:
 
 def calibrate(ev: Evaluator, measured: pd.DataFrame, values: dict, steps: list[Step], sigma=None,
               max_evals: int = 12, on_step=None) -> Calibration:
-    """Run the steps in turn from ``values`` (see the module text); ``on_step(row)`` after each."""
-    rows = []
-    fitted: set[str] = set()
+    """Run the steps in turn from ``values`` (see the module text); ``on_step(row)`` after each. A step's
+    ``evaluations`` are the points it ran every test at (its Jacobians and standard errors included),
+    ``nfev`` the least-squares function evaluations that ``max_evals`` bounds."""
     for step in steps:
         missing = [n for n in step.knobs if n not in values]
         if missing:
             raise CalibrationError(f"step {step.name}: no start value for {', '.join(missing)}")
-        values, row = _fit_step(ev, measured, values, step, sigma, max_evals, len(fitted))
+    rows = []
+    fitted: set[str] = set()
+    start = residuals(measured, ev.observe(values, "start"), sigma)  # the same runs as the first step's start
+    for step in steps:
+        values, row = _fit_step(ev, measured, values, step, sigma, max_evals, len(fitted),
+                                len(fitted | set(step.knobs)))
         fitted |= set(step.knobs)
         rows.append(row)
         if on_step:
             on_step(row)
     final = residuals(measured, ev.observe(values, "final"), sigma)
-    return Calibration(values, pd.DataFrame(rows), final)
+    return Calibration(values, pd.DataFrame(rows), final, start)
 
 
 # --- diagnose at the DEM level ------------------------------------------------------------------------
@@ -735,8 +768,7 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
         rows.append({"effect": r.candidate, "param": pname, "dose": dose, "lm": r.lm, "p_value": r.p_value,
                      "log_p": r.log_p, "explained": r.explained, "coef": c,
                      "suggested": _clip(now + c * (dose - now), eff_by[r.candidate]) if np.isfinite(c) else math.nan,
-                     "physical": bool(np.isfinite(c) and _clip(now + c * (dose - now), eff_by[r.candidate])
-                                      == now + c * (dose - now)),
+                     "physical": _physical(now + c * (dose - now), eff_by[r.candidate]) if np.isfinite(c) else False,
                      "testable": bool(r.testable), "significant": bool(r.testable and r.p_value < threshold)})
     table = pd.DataFrame(rows)
     if len(table):
@@ -750,6 +782,14 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
     diag = DemDiagnosis(table, base, threshold, [], res)
     diag.explanation = _explain(diag, alpha, m)
     return diag
+
+
+def _physical(v: float, p) -> bool:
+    """Whether a linearised suggestion is a dose of the effect: inside the parameter's range and, for a cap
+    whose absent value is negative ("no cap"), a cap >= 0."""
+    if p.lo is not None and p.default == p.lo < 0 <= p.dose:
+        return bool(v >= 0.0 and (p.hi is None or v <= p.hi))
+    return bool(_clip(v, p) == v)
 
 
 def _clip(v: float, p) -> float:
@@ -788,10 +828,6 @@ def _explain(d: DemDiagnosis, alpha: float, m: int) -> list[str]:
                f"Physics: {eff.physics} Add it: liqdem calibrate MEASUREMENTS --start MODEL --with "
                f"{eff.name}:{first['param']}={first['suggested']:.4g}.")
     return out
-
-
-def settings_dict(s: Settings) -> dict:
-    return asdict(s)
 
 
 # --- synthetic measurements made by the DEM -------------------------------------------------------

@@ -7,8 +7,10 @@ configuration: ``liqdem cyclic --config DIR/calibrated.toml``), ``steps.csv``, `
 ``evaluations.csv`` (every DEM run evaluated, with its observables and cost) and ``runs/`` (the DEM
 runs). Given as MODEL to ``liqdem compare`` or ``liqdem diagnose`` it is the DEM model: its knobs
 are run at the measurements' tests with its settings and specimens (new runs go into its
-``runs/``). Tables go to stdout, progress and verdicts to stderr; bad input: one ``error:`` line,
-exit 2, nothing written.
+``runs/``, their rows are added to its ``evaluations.csv``). The summary (stderr, ``run.toml``)
+gives the weighted rms, AIC and BIC over every observable at the start and at the fitted values;
+``steps.csv`` those of each step over the step's observables. Tables go to stdout, progress and
+verdicts to stderr; bad input: one ``error:`` line, exit 2, nothing written.
 """
 
 from __future__ import annotations
@@ -101,6 +103,17 @@ def _open_calibration(path):
         cal.get("sigma", {}), doc
 
 
+def _run(fn, *args, **kwargs):
+    """A call that runs the DEM: bad input exits 2, a DEM run that failed (diverged, no specimen) exits 1."""
+    from .calibration import RunFailed
+    from .cli import RunFailed as Failed
+
+    try:
+        return _guard(fn, *args, **kwargs)
+    except RunFailed as exc:
+        raise Failed(str(exc)) from None
+
+
 def _echo(line: str) -> None:
     click.echo(line, err=True)
 
@@ -122,11 +135,13 @@ def _cost_line(cost: dict) -> str:
 @click.option("--knobs", metavar="KNOB,...", help="fit these knobs in one step instead of the paper's steps "
                                                   "(E, friction, eta_r, EFFECT.PARAM)")
 @click.option("--rounds", type=int, default=1, show_default=True, help="repeats of the paper's two steps")
-@click.option("--max-evals", type=int, default=12, show_default=True, help="evaluations per step (each runs "
-                                                                          "every test)")
+@click.option("--max-evals", type=int, default=12, show_default=True,
+              help="least-squares function evaluations per step (scipy max_nfev; each Jacobian adds one per knob; "
+                   "an evaluation runs every test)")
 @click.option("--sigma", multiple=True, metavar="OBS=VALUE,...", help="scale of an observable's residual")
 @_settings_options
-@click.option("--kind", type=click.Choice(["wohler", "cyclic", "monotonic"]), help="kind of every measurement file")
+@click.option("--kind", type=click.Choice(["wohler", "cyclic", "monotonic"]),
+              help="kind of every measurement file [from its columns]")
 @click.option("--columns", multiple=True, metavar="NAME=THEIRS,...", help="as for liqdem compare")
 @click.option("--units", multiple=True, metavar="NAME=UNIT,...", help="as for liqdem compare")
 @click.option("--force", is_flag=True, help="replace a calibration folder")
@@ -150,6 +165,8 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
 
     if rounds < 1:
         raise _bad(f"--rounds {rounds}: must be >= 1")
+    if knobs and rounds != 1:
+        raise _bad(f"--rounds {rounds}: repeats the paper's steps; --knobs fits its knobs in one step")
     if max_evals < 1:
         raise _bad(f"--max-evals {max_evals}: must be >= 1")
     meas = _measurements(measurements, kind, columns, units)
@@ -181,19 +198,23 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
         given = ":" in spec
         if not given and not eff.is_absent(dem_effects.values_in(eff.name, cfg)):
             raise _bad(f"--with {eff.name}: the model has it already (fit it with --knobs {kn.name})")
+        if kn.name in added:
+            raise _bad(f"--with {spec}: {eff.name} is given twice")
         added.append(kn.name)
         if given:
             starts[kn.name] = vals[kn.param]
     if knobs:
-        names = [k.strip() for k in knobs.split(",") if k.strip()]
-        for n in names:
-            _guard(K.knob, n)
-        steps = [K.Step(f"{', '.join(names + added)} to everything", names + added, list(K.SIGMA))]
+        # canonical names (EFFECT -> EFFECT.PARAM), each once
+        names = list(dict.fromkeys(_guard(K.knob, k.strip()).name for k in knobs.split(",") if k.strip()))
+        if not names:
+            raise _bad(f"--knobs {knobs!r}: name at least one knob (E, friction, eta_r, EFFECT.PARAM)")
+        names += [n for n in added if n not in names]
+        steps = [K.Step(f"{', '.join(names)} to everything", names, list(K.SIGMA))]
         step_notes = []
     else:
         steps, step_notes = None, []
     plan, plan_notes = _guard(K.plan_of, meas, sets_done, cfg.sample.pressure_kPa)
-    measured = K.measured_observables(meas, plan, cfg.cyclic.delta_f)
+    measured = _guard(K.measured_observables, meas, plan, cfg.cyclic.delta_f)
     available = set(measured["observable"])
     if steps is None:
         steps, step_notes = K.paper_steps(available, added, rounds)
@@ -205,9 +226,12 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
     values = _guard(K.values_of, cfg, [K.knob(n) for n in all_knobs])
     values.update({n: v for n, v in values0.items()})
     values.update(starts)
+    # what decides the calibration: a re-run resumes only with the same (the model and the measured
+    # observables by hash, so that an edited file or another --set, --kind, --columns is caught)
     inputs = {"measurements": [str(m) for m in measurements], "steps": [s.name for s in steps],
               "start": str(start) if start else "", "values0": values, "settings": K.asdict(sets_done),
-              "sigma": sig, "max_evals": max_evals}
+              "sigma": sig, "max_evals": max_evals, "model_hash": K._hash(base),
+              "measured_hash": K._hash(measured.to_dict("list"))}
     run = RunDir(output)
     if run.exists() and not force:
         doc = run.read()
@@ -223,6 +247,8 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
         from .config import from_dict
 
         run = _guard(RunDir.create, output, "calibrate", from_dict(base), force=force, extra={"inputs": inputs})
+        for stale in ("calibrated.toml", "steps.csv", "residuals.csv", "evaluations.csv"):  # of a replaced one
+            (Path(output) / stale).unlink(missing_ok=True)
     for n in (*plan_notes, *step_notes, *meas.notes):
         _note(n)
     ev = K.Evaluator(output, base, sets_done, plan, message=None if quiet else (lambda s: _echo(f"  run {s}")),
@@ -236,30 +262,29 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
               f"{row['values']}")
 
     try:
-        cal = _guard(K.calibrate, ev, measured, values, steps, sig, max_evals, on_step)
+        cal = _run(K.calibrate, ev, measured, values, steps, sig, max_evals, on_step)
     except BaseException as exc:
         if not isinstance(exc, click.ClickException):
             run.update(status="interrupted", reason=f"{type(exc).__name__}: {exc}")
         else:
             run.update(status="failed", reason=str(exc.message))
         raise
-    first = cal.steps.iloc[0]
-    last = cal.steps.iloc[-1]
     fitted = list(dict.fromkeys(n for s in steps for n in s.knobs))
+    before = K.criteria(cal.start["weighted"], 0)  # every observable, not only a step's
+    after = K.criteria(cal.residuals["weighted"], len(fitted))
     final_cfg = K.apply(base, cal.values)
     write_atomic(Path(output) / "calibrated.toml", __import__("tomli_w").dumps(_plain(final_cfg)).encode())
     write_csv(Path(output) / "steps.csv", cal.steps)
     write_csv(Path(output) / "residuals.csv", cal.residuals)
     cost = ev.cost()
     by_obs = K.summary_by_observable(cal.residuals)
-    run.finish({"rms_before": float(first["rms_before"]), "rms_after": float(last["rms_after"]),
-                "BIC_before": float(first["BIC_before"]), "BIC_after": float(last["BIC_after"]),
-                "AIC_before": float(first["AIC_before"]), "AIC_after": float(last["AIC_after"]), **cost},
+    run.finish({"n": after["n"], "rms_before": before["rms"], "rms_after": after["rms"], "BIC_before": before["BIC"],
+                "BIC_after": after["BIC"], "AIC_before": before["AIC"], "AIC_after": after["AIC"], **cost},
                calibration={"base": base, "values": cal.values, "settings": K.asdict(sets_done), "fitted": fitted,
                             "sigma": sig, "plan": [K.asdict(t) for t in plan]},
                by_observable=_records(by_obs))
-    _echo(f"weighted rms {first['rms_before']:.3g} -> {last['rms_after']:.3g}; AIC {first['AIC_before']:.1f} -> "
-          f"{last['AIC_after']:.1f}; BIC {first['BIC_before']:.1f} -> {last['BIC_after']:.1f} "
+    _echo(f"weighted rms {before['rms']:.3g} -> {after['rms']:.3g} over all {after['n']} observables; AIC "
+          f"{before['AIC']:.1f} -> {after['AIC']:.1f}; BIC {before['BIC']:.1f} -> {after['BIC']:.1f} "
           f"({len(fitted)} knobs: {', '.join(fitted)})")
     _echo(_cost_line(cost))
     _echo(f"calibrated model: {Path(output) / 'calibrated.toml'} (liqdem cyclic --config ...); compare or diagnose "
@@ -280,10 +305,10 @@ def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt) -
     plan, notes = _guard(K.plan_of, meas, settings, cfg.sample.pressure_kPa)
     for n in (*notes, *meas.notes):
         _note(n)
+    measured = _guard(K.measured_observables, meas, plan, cfg.cyclic.delta_f)
     ev = K.Evaluator(model_spec, base, settings, plan, message=lambda s: _echo(f"  run {s}"),
-                     delta_f=cfg.cyclic.delta_f)
-    measured = K.measured_observables(meas, plan, cfg.cyclic.delta_f)
-    res = K.residuals(measured, _guard(ev.observe, values, "compare"), sig)
+                     delta_f=cfg.cyclic.delta_f, append=True)
+    res = K.residuals(measured, _run(ev.observe, values, "compare"), sig)
     crit = K.criteria(res["weighted"], len(fitted))
     by = K.summary_by_observable(res)
     _echo(f"model: DEM calibration {model_spec} ({', '.join(f'{k} = {v:.4g}' for k, v in values.items())})")
@@ -314,13 +339,13 @@ def dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidat
         _note(n)
     names = [c.strip() for c in candidates.split(",") if c.strip()] if candidates else None
     cands = _guard(K.candidates_of, cfg, names)
+    measured = _guard(K.measured_observables, meas, plan, cfg.cyclic.delta_f)
     ev = K.Evaluator(model_spec, base, settings, plan, message=lambda s: _echo(f"  run {s}"),
-                     delta_f=cfg.cyclic.delta_f)
-    measured = K.measured_observables(meas, plan, cfg.cyclic.delta_f)
+                     delta_f=cfg.cyclic.delta_f, append=True)
     own = [k for k in fitted if k in K.BASE_KNOBS or "." in k]
     _echo(f"model: DEM calibration {model_spec}; own knobs {', '.join(own)}; candidates "
           f"{', '.join(c.name for c in cands)}; {len(plan)} tests, {1 + len(own) + len(cands)} evaluations")
-    d = _guard(K.diagnose_dem, ev, measured, values, own, cands, dose, alpha, sig)
+    d = _run(K.diagnose_dem, ev, measured, values, own, cands, dose, alpha, sig)
     for line in d.explanation:
         _echo(line)
     _echo(_cost_line(ev.cost()))
@@ -343,6 +368,8 @@ def dem_synth(output, config_path, sets, effect_specs, pressures, strains, cycle
         raise _bad(f"--cycles {cycles}: must be >= 1")
     if not noise >= 0:
         raise _bad(f"--noise {noise:g}: must be >= 0")
+    if monotonic is not None and not monotonic > 0:
+        raise _bad(f"--monotonic {monotonic:g}: must be > 0 (the strain of the compression, %)")
     cfg = _guard(load, config_path, _guard(parse_set, sets))
     base = cfg.to_dict()
     sets_done = _settings(settings | {"seed": seed})
@@ -357,7 +384,7 @@ def dem_synth(output, config_path, sets, effect_specs, pressures, strains, cycle
     plan = K.synthetic_plan(pressures, strains, cycles, monotonic)
     ev = K.Evaluator(out / "dem", base, sets_done, plan, message=lambda s: _echo(f"  run {s}"),
                      delta_f=cfg.cyclic.delta_f)
-    files = _guard(K.synthesize, ev, values, out, noise, seed)
+    files = _run(K.synthesize, ev, values, out, noise, seed)
     _echo(f"wrote {', '.join(str(f.name) for f in files)} and truth.toml in {output} (DEM runs in {out / 'dem'})")
     _echo(_cost_line(ev.cost()))
     _emit([{"folder": str(output), "tests": len(plan), "effects": ", ".join(f"{k} = {v:g}" for k, v in values.items())

@@ -280,9 +280,11 @@ def _floats(text, option):
 @click.option("--noise", "noise_given", type=float, default=None,
               help="standard deviation of ln N_U [0.15]; --level dem: of a per-test factor on q [0]")
 @click.option("--tests", "n_tests", type=int, default=60, show_default=True, help="number of tests")
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--pressures", metavar="KPA,...", help="confining pressures, kPa [50,100,200,400]")
-@click.option("--strains", metavar="PCT,...", help="strain amplitudes, percent [0.05,0.07,0.1,0.15,0.2]")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="random seed; --level dem: the specimens' seed and the noise's")
+@click.option("--pressures", metavar="KPA,...", help="confining pressures, kPa [50,100,200,400; --level dem: 100]")
+@click.option("--strains", metavar="PCT,...", help="strain amplitudes, percent [0.05,0.07,0.1,0.15,0.2; --level "
+                                                   "dem: 0.1]")
 @click.option("--curves/--no-curves", default=None,
               help="also write cyclic time series (degradation curves) [when a theta effect is on]")
 @click.option("--theta-sd", type=float, default=0.02, show_default=True, help="scatter of theta between tests")
@@ -323,6 +325,9 @@ def synth_cmd(model_spec, output, effect_specs, noise_given, n_tests, seed, pres
 
         if model_spec != "builtin:table7":
             raise _bad(f"MODEL {model_spec}: --level dem takes its model from --config and --set")
+        if wohler or group or curves is not None:
+            raise _bad("--model, --group, --curves/--no-curves: only at --level regression (--level dem writes the "
+                       "time series of its runs)")
         settings = {"particles": particles, "rate_factor": rate_factor, "void_ratio_tolerance": void_ratio_tolerance}
         return dem_synth(output, config_path, sets, effect_specs, _floats(pressures, "--pressures") or [100.0],
                          _floats(strains, "--strains") or [0.1], cycles, monotonic, seed,
