@@ -847,7 +847,8 @@ def synthetic_plan(pressures, strains, cycles: int, monotonic_pct: float | None)
 
 
 def synthesize(ev: Evaluator, values: dict, out: str | Path, noise: float = 0.0, noise_seed: int = 0) -> list[Path]:
-    """Measurement files made by the DEM at ``values`` for the evaluator's plan (its first seed):
+    """Measurement files made by the DEM at ``values`` for the evaluator's plan, one test per specimen
+    (seeds ``seed`` .. ``seed + specimens - 1``; with several, the test ids end in ``-s<seed>``):
     ``cyclic.csv`` (every cyclic test's time series, one block per test_id) and ``monotonic.csv``,
     with the nominal ``p0_kPa``; ``truth.toml`` records the configuration that made them.
 
@@ -862,19 +863,23 @@ def synthesize(ev: Evaluator, values: dict, out: str | Path, noise: float = 0.0,
     rng = np.random.default_rng(noise_seed)
     factors = {}
     blocks: dict[str, list[pd.DataFrame]] = {"cyclic": [], "monotonic": []}
+    several = ev.settings.specimens > 1
     for test in ev.plan:
-        rec = ev.run_test(values, test, ev.settings.seed, "synthesize")
-        ev.records.append({"evaluation": 1, "knobs": json.dumps(values, sort_keys=True),
-                           **{k: v for k, v in rec.items() if k != "backbone"}})
-        ts = pd.read_csv(ev.root / rec["run_dir"] / "timeseries.csv")
-        cols = ["t_s", "eps_zz_pct", "q_kPa", "p_kPa"] if test.kind == "cyclic" else \
-            ["eps_zz_pct", "q_kPa", "eps_v_pct", "p_kPa"]
-        t = ts[cols].copy()
-        factors[test.test_id] = float(np.exp(rng.normal(0.0, noise))) if noise > 0 else 1.0
-        t["q_kPa"] *= factors[test.test_id]
-        t.insert(0, "test_id", test.test_id)
-        t["p0_kPa"] = test.p0_kPa
-        blocks[test.kind].append(t)
+        for j in range(ev.settings.specimens):  # one measured test per specimen
+            seed = ev.settings.seed + j
+            rec = ev.run_test(values, test, seed, "synthesize")
+            ev.records.append({"evaluation": 1, "knobs": json.dumps(values, sort_keys=True),
+                               **{k: v for k, v in rec.items() if k != "backbone"}})
+            ts = pd.read_csv(ev.root / rec["run_dir"] / "timeseries.csv")
+            cols = ["t_s", "eps_zz_pct", "q_kPa", "p_kPa"] if test.kind == "cyclic" else \
+                ["eps_zz_pct", "q_kPa", "eps_v_pct", "p_kPa"]
+            t = ts[cols].copy()
+            tid = f"{test.test_id}-s{seed}" if several else test.test_id
+            factors[tid] = float(np.exp(rng.normal(0.0, noise))) if noise > 0 else 1.0
+            t["q_kPa"] *= factors[tid]
+            t.insert(0, "test_id", tid)
+            t["p0_kPa"] = test.p0_kPa
+            blocks[test.kind].append(t)
     ev.save_records()
     written = []
     out.mkdir(parents=True, exist_ok=True)

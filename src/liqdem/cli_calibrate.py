@@ -318,9 +318,14 @@ def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt) -
     by_p = res.groupby("p0_kPa")["weighted"].apply(lambda w: float((w**2).mean() ** 0.5))
     if len(by_p) > 1:
         _echo("weighted rms by pressure: " + ", ".join(f"{p:g} kPa {v:.3g}" for p, v in by_p.items()))
+    cens = res.loc[(res["observable"] == "N_U") & res["censored"].fillna(False).astype(bool)]
+    if len(cens):
+        _note(f"{len(cens)} DEM tests had not liquefied when their cycles were over ({', '.join(cens['test_id'])}): "
+              f"their N_U is a lower bound (raise --max-cycles or --cycles-factor of the calibration)")
     _echo(_cost_line(ev.cost()))
     if per_test:
-        cols = ["test_id", "observable", "x", "p0_kPa", "strain_amp_pct", "measured", "model", "error", "weighted"]
+        cols = ["test_id", "observable", "x", "p0_kPa", "strain_amp_pct", "measured", "model", "censored", "error",
+                "weighted"]
         _emit(_records(res[cols]), fmt, "DEM model against the measurements, per test")
     else:
         _emit(_records(by), fmt, "DEM model against the measurements, by observable")

@@ -299,12 +299,14 @@ def _floats(text, option):
                                                             "(%) at every pressure")
 @click.option("--particles", type=int, default=None, help="--level dem: particles per specimen [500]")
 @click.option("--rate-factor", type=float, default=None, help="--level dem: loading rate multiple [10]")
+@click.option("--specimens", type=int, default=None,
+              help="--level dem: tests per condition, one per specimen (seeds SEED, SEED+1, ...) [1]")
 @click.option("--void-ratio-tolerance", type=float, default=None, help="--level dem: |e - target| [0.02]")
 @click.option("--force", is_flag=True, help="write into a folder that is not empty")
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
 def synth_cmd(model_spec, output, effect_specs, noise_given, n_tests, seed, pressures, strains, curves, theta_sd,
-              wohler, group, level, config_path, sets, cycles, monotonic, particles, rate_factor, void_ratio_tolerance,
-              force, fmt):
+              wohler, group, level, config_path, sets, cycles, monotonic, particles, rate_factor, specimens,
+              void_ratio_tolerance, force, fmt):
     """Synthetic measurements with hidden effects, to test compare and diagnose.
 
     Wöhler points (wohler.csv) from MODEL (default the paper's Table 7 eps model at 100 kPa) with the
@@ -328,13 +330,14 @@ def synth_cmd(model_spec, output, effect_specs, noise_given, n_tests, seed, pres
         if wohler or group or curves is not None:
             raise _bad("--model, --group, --curves/--no-curves: only at --level regression (--level dem writes the "
                        "time series of its runs)")
-        settings = {"particles": particles, "rate_factor": rate_factor, "void_ratio_tolerance": void_ratio_tolerance}
+        settings = {"particles": particles, "rate_factor": rate_factor, "void_ratio_tolerance": void_ratio_tolerance,
+                    "specimens": specimens}
         return dem_synth(output, config_path, sets, effect_specs, _floats(pressures, "--pressures") or [100.0],
                          _floats(strains, "--strains") or [0.1], cycles, monotonic, seed,
                          0.0 if noise_given is None else noise_given, force, fmt, settings)
-    if config_path or sets or monotonic or particles or rate_factor or void_ratio_tolerance:
-        raise _bad("--config, --set, --monotonic, --particles, --rate-factor, --void-ratio-tolerance: only with "
-                   "--level dem")
+    if config_path or sets or monotonic or particles or rate_factor or specimens or void_ratio_tolerance:
+        raise _bad("--config, --set, --monotonic, --particles, --rate-factor, --specimens, --void-ratio-tolerance: "
+                   "only with --level dem")
     noise = 0.15 if noise_given is None else noise_given
     from .analysis.model import load_model
     from .analysis.synthetic import SYNTH_PRESSURES_KPA, SYNTH_STRAINS_PCT, make_measurements
