@@ -294,7 +294,7 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
     _emit(rows, fmt, "calibration steps (weighted residuals)")
 
 
-def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt) -> None:
+def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, figures=None) -> None:
     """``liqdem compare CALIBRATION MEASUREMENTS``: the DEM model run at the measured tests."""
     from . import calibration as K
 
@@ -323,6 +323,13 @@ def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt) -
         _note(f"{len(cens)} DEM tests had not liquefied when their cycles were over ({', '.join(cens['test_id'])}): "
               f"their N_U is a lower bound (raise --max-cycles or --cycles-factor of the calibration)")
     _echo(_cost_line(ev.cost()))
+    if figures is not None:
+        from .plots import dem_compare_figure
+
+        paths = dem_compare_figure(res, figures, title=f"DEM calibration {Path(model_spec).name} against "
+                                                       f"{', '.join(meas.sources)}")
+        if paths:
+            _echo(f"figures: {', '.join(str(p) for p in paths)}")
     if per_test:
         cols = ["test_id", "observable", "x", "p0_kPa", "strain_amp_pct", "measured", "model", "censored", "error",
                 "weighted"]

@@ -146,7 +146,8 @@ def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns
         if with_effects or save:
             raise _bad("--with and --save refit a fatigue model; for a calibration folder add an effect with "
                        "liqdem calibrate --start MODEL --with EFFECT")
-        return dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt)
+        return dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt,
+                           _figures_dir(model_spec, measurements, figures, no_figures))
     _all_levels()
     out = _figures_dir(model_spec, measurements, figures, no_figures)
     save_path = _check_save(save)

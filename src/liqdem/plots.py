@@ -455,3 +455,59 @@ def _backbone_compare_figure(rep, out_dir, stem, formats):
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.legend(fontsize=7)
     return save(fig, out_dir, stem, formats)
+
+
+# --- the DEM model against measurements (liqdem compare CALIBRATION) -----------------------------------
+
+def dem_compare_figure(res: pd.DataFrame, out_dir: str | Path, stem: str = "dem_compare", title: str = "",
+                       formats=COMPARE_FORMATS) -> list[Path]:
+    """The DEM model against the measurements, from the residual table of
+    :func:`liqdem.calibration.residuals`: N_U against the strain amplitude per pressure (measured
+    filled, model open, a model that had not liquefied as a triangle: a lower bound), and every other
+    observable as model against measured with the 1:1 line."""
+    nu = res.loc[res["observable"] == "N_U"]
+    rest = res.loc[res["observable"] != "N_U"]
+    panels = int(len(nu) > 0) + int(len(rest) > 0)
+    if not panels:
+        return []
+    fig = _figure(6.0 * panels, 4.6)
+    axes = fig.subplots(1, panels, squeeze=False)[0]
+    k = 0
+    if len(nu):
+        ax = axes[k]
+        k += 1
+        colours = _pressure_colours(nu["p0_kPa"])
+        for p0, g in nu.groupby("p0_kPa"):
+            c = colours[float(p0)]
+            g = g.sort_values("strain_amp_pct")
+            ax.plot(g["strain_amp_pct"], g["measured"], "o-", color=c, label=f"measured, {p0:g} kPa")
+            cens = g["censored"].fillna(False).astype(bool) if "censored" in g else np.zeros(len(g), bool)
+            ax.plot(g["strain_amp_pct"], g["model"], "o--", color=c, mfc="white", label=f"DEM, {p0:g} kPa")
+            if cens.any():
+                ax.plot(g.loc[cens, "strain_amp_pct"], g.loc[cens, "model"], "^", color=c, ms=9, mfc="white",
+                        ls="none", label="DEM not liquefied (lower bound)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        _log_axes(ax)
+        ax.set_xlabel("axial strain amplitude [%]")
+        ax.set_ylabel("cycles to liquefaction N_U")
+        ax.legend(fontsize=7)
+        ax.grid(True, which="both", alpha=0.3)
+    if len(rest):
+        ax = axes[k]
+        colours = dict(zip(dict.fromkeys(rest["observable"]), _colours(rest["observable"].nunique()), strict=True))
+        for obs, g in rest.groupby("observable", sort=False):
+            ax.plot(g["measured"], g["model"], "o", color=colours[obs], label=obs, alpha=0.8)
+        lo = float(np.nanmin(rest[["measured", "model"]].to_numpy()))
+        hi = float(np.nanmax(rest[["measured", "model"]].to_numpy()))
+        if lo > 0:
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+        ax.plot([lo, hi], [lo, hi], "k-", lw=0.8, label="1:1")
+        ax.set_xlabel("measured")
+        ax.set_ylabel("DEM model")
+        ax.legend(fontsize=7)
+        ax.grid(True, which="both", alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return save(fig, out_dir, stem, formats)
