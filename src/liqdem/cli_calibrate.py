@@ -119,8 +119,8 @@ def _echo(line: str) -> None:
 
 
 def _cost_line(cost: dict) -> str:
-    return (f"cost: {cost['dem_runs']} DEM runs ({cost['reused_runs']} read back), {cost['wall_s']:.0f} s, "
-            f"{cost['particle_steps'] / 1e6:.1f} M particle-steps")
+    return (f"cost: {cost['dem_runs']} DEM runs, {cost['wall_s']:.0f} s, {cost['particle_steps'] / 1e6:.1f} M "
+            f"particle-steps (and {cost['reused_runs']} runs read back, done before)")
 
 
 @click.command("calibrate")
