@@ -227,15 +227,14 @@ class PlanTest:
 def n_u_continuous(q_max, delta_f: float) -> float | None:
     """N_U interpolated linearly in q_max / q_max(1) between the last cycle above delta_f and the
     first at or below it (its ceiling is the integer N_U); None when no cycle reaches delta_f."""
+    from .measurements import liquefaction_cycle
+
     q = np.asarray(q_max, dtype=float)
-    if q.size < 2 or not q[0] > 0:
+    n = liquefaction_cycle(q, delta_f)
+    if n is None:
         return None
-    r = q / q[0]
-    hit = np.nonzero(r <= delta_f)[0]
-    if not hit.size:
-        return None
-    k = int(hit[0])  # 0-based index of the onset cycle, k >= 1
-    a, b = r[k - 1], r[k]
+    k = n - 1  # 0-based index of the onset cycle, k >= 1
+    a, b = q[k - 1] / q[0], q[k] / q[0]
     frac = (a - delta_f) / (a - b) if a > b else 1.0
     return float(k + min(max(frac, 1e-9), 1.0))  # cycle numbers are 1-based: k + frac in (k, k + 1]
 

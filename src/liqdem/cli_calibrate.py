@@ -294,8 +294,9 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
     _emit(rows, fmt, "calibration steps (weighted residuals)")
 
 
-def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, figures=None) -> None:
-    """``liqdem compare CALIBRATION MEASUREMENTS``: the DEM model run at the measured tests."""
+def _at_measurements(model_spec, measurements, kind, columns, units):
+    """A calibration folder set up to run at other measurements: (values, fitted knobs, sigma, model config,
+    measurements, plan, measured observables, evaluator appending to the folder's record)."""
     from . import calibration as K
 
     base, values, set0, fitted, sig, _ = _open_calibration(model_spec)
@@ -308,6 +309,15 @@ def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, f
     measured = _guard(K.measured_observables, meas, plan, cfg.cyclic.delta_f)
     ev = K.Evaluator(model_spec, base, settings, plan, message=lambda s: _echo(f"  run {s}"),
                      delta_f=cfg.cyclic.delta_f, append=True)
+    return values, fitted, sig, cfg, meas, plan, measured, ev
+
+
+def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, figures=None) -> None:
+    """``liqdem compare CALIBRATION MEASUREMENTS``: the DEM model run at the measured tests."""
+    from . import calibration as K
+
+    values, fitted, sig, cfg, meas, plan, measured, ev = _at_measurements(model_spec, measurements, kind, columns,
+                                                                          units)
     res = K.residuals(measured, _run(ev.observe, values, "compare"), sig)
     crit = K.criteria(res["weighted"], len(fitted))
     by = K.summary_by_observable(res)
@@ -342,19 +352,9 @@ def dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidat
     """``liqdem diagnose CALIBRATION MEASUREMENTS``: finite-difference sensitivities of real runs."""
     from . import calibration as K
 
-    base, values, set0, fitted, sig, _ = _open_calibration(model_spec)
-    meas = _measurements(measurements, kind, columns, units)
-    settings = _settings({}, set0)
-    cfg = K.from_dict(K.apply(base, values))
-    plan, notes = _guard(K.plan_of, meas, settings, cfg.sample.pressure_kPa)
-    for n in (*notes, *meas.notes):
-        _note(n)
+    values, own, sig, cfg, meas, plan, measured, ev = _at_measurements(model_spec, measurements, kind, columns, units)
     names = [c.strip() for c in candidates.split(",") if c.strip()] if candidates else None
     cands = _guard(K.candidates_of, cfg, names)
-    measured = _guard(K.measured_observables, meas, plan, cfg.cyclic.delta_f)
-    ev = K.Evaluator(model_spec, base, settings, plan, message=lambda s: _echo(f"  run {s}"),
-                     delta_f=cfg.cyclic.delta_f, append=True)
-    own = [k for k in fitted if k in K.BASE_KNOBS or "." in k]
     _echo(f"model: DEM calibration {model_spec}; own knobs {', '.join(own)}; candidates "
           f"{', '.join(c.name for c in cands)}; {len(plan)} tests, {1 + len(own) + len(cands)} evaluations")
     d = _run(K.diagnose_dem, ev, measured, values, own, cands, dose, alpha, sig)

@@ -73,6 +73,20 @@ def _log_axes(ax, x: bool = True, y: bool = True, yticks=None) -> None:
         ax.yaxis.set_major_locator(FixedLocator(sorted(set(yticks))))
 
 
+def _ratio_axes(ax, lo: float, hi: float) -> None:
+    """Square log-log axes from lo to hi with the 1:1 line and the factor-2 lines (measured against modelled)."""
+    x = np.array([lo, hi])
+    ax.plot(x, x, "k-", lw=0.8)
+    ax.plot(x, 2 * x, "k:", lw=0.6)
+    ax.plot(x, x / 2, "k:", lw=0.6)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(lo, hi)
+    _log_axes(ax)
+    ax.set_aspect("equal")
+
+
 def _label_p(p0: float) -> str:
     return f"p{p0:g}kPa"
 
@@ -221,16 +235,7 @@ def predicted_observed_figure(po: pd.DataFrame, out_dir: str | Path, formats=FOR
             r = pooled["ln_N_U"] - pooled["ln_N_U_pred"]
             ax.plot(np.exp(pooled["ln_N_U"]), np.exp(pooled["ln_N_U_pred"]), "x", ms=3, alpha=0.5,
                     color="tab:red", label=f"pooled + ln p0 (rms ln {np.sqrt(np.mean(r**2)):.2f})")
-        x = np.array([lo, hi])
-        ax.plot(x, x, "k-", lw=0.8)
-        ax.plot(x, 2 * x, "k:", lw=0.6)
-        ax.plot(x, x / 2, "k:", lw=0.6)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlim(lo, hi)
-        ax.set_ylim(lo, hi)
-        _log_axes(ax)
-        ax.set_aspect("equal")
+        _ratio_axes(ax, lo, hi)
         ax.set_xlabel("observed N_U")
         ax.set_ylabel("predicted N_U")
         ax.set_title(f"model {m}", fontsize=9)
@@ -312,16 +317,7 @@ def _measured_model_figure(rep, out_dir, stem, formats):
             g = nu.loc[np.isclose(nu["p0_kPa"], p0)]
             if len(g):
                 ax.plot(g["measured"], g["model"], "o", color=col, ms=4, label=f"{p0:g} kPa")
-        x = np.array([lo, hi])
-        ax.plot(x, x, "k-", lw=0.8)
-        ax.plot(x, 2 * x, "k:", lw=0.6)
-        ax.plot(x, x / 2, "k:", lw=0.6)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlim(lo, hi)
-        ax.set_ylim(lo, hi)
-        _log_axes(ax)
-        ax.set_aspect("equal")
+        _ratio_axes(ax, lo, hi)
         rms = float(np.sqrt(np.mean(nu["error"] ** 2)))
         ax.set_xlabel("measured N_U")
         ax.set_ylabel("model N_U")
