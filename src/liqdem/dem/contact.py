@@ -133,9 +133,8 @@ def material_vector(young, nu, alpha_r, alpha_tw, friction_deg, eta_r, eta_tw, r
 
 
 @jit(inline="always")
-def _rotate(h, p, o, ax0, ax1, ax2, tw0, tw1, tw2):
-    """v -= v x a; v -= v x t for the 3-vector at h[p, o:o+3] (YADE's ScGeom::rotate)."""
-    v0, v1, v2 = h[p, o], h[p, o + 1], h[p, o + 2]
+def _rotated(v0, v1, v2, ax0, ax1, ax2, tw0, tw1, tw2):
+    """v - v x a, then minus its cross product with t (YADE's ScGeom::rotate), for a 3-vector."""
     c0 = v1 * ax2 - v2 * ax1
     c1 = v2 * ax0 - v0 * ax2
     c2 = v0 * ax1 - v1 * ax0
@@ -145,28 +144,31 @@ def _rotate(h, p, o, ax0, ax1, ax2, tw0, tw1, tw2):
     c0 = v1 * tw2 - v2 * tw1
     c1 = v2 * tw0 - v0 * tw2
     c2 = v0 * tw1 - v1 * tw0
-    h[p, o] = v0 - c0
-    h[p, o + 1] = v1 - c1
-    h[p, o + 2] = v2 - c2
+    return v0 - c0, v1 - c1, v2 - c2
 
 
 @jit(inline="always")
-def _tangential(h, p, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n, dt,
+def _tangential(h, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n, dt,
                 alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting):
     """Shear force, rolling and twisting moments of one contact of normal force ``fn`` and shear
-    stiffness ``ks``: update the history row ``h[p]``, return (fs (3), moment on j (3))."""
+    stiffness ``ks``, from its history ``h`` (a 10-tuple in the layout of the history rows:
+    shear force (3), rolling moment (3), twisting moment, normal of the last step (3)).
+
+    Returns the new shear force on j (3), rolling moment (3) and twisting moment, then the moment
+    on j (3); the new history's normal is ``n``. A pure function of its arguments: the loop loads
+    and stores the history row (no array reaches the law, so no reference count is taken per
+    pair; and the results are flat, which numba's parallel array analysis needs).
+    """
     # rotate the stored vectors with the normal: axis o x n, and the twist about the normal
-    o0, o1, o2 = h[p, H_N], h[p, H_N + 1], h[p, H_N + 2]
+    o0, o1, o2 = h[H_N], h[H_N + 1], h[H_N + 2]
     ax0 = o1 * n2 - o2 * n1
     ax1 = o2 * n0 - o0 * n2
     ax2 = o0 * n1 - o1 * n0
     half_spin = 0.5 * dt * wsum_n
     tw0, tw1, tw2 = half_spin * n0, half_spin * n1, half_spin * n2
-    _rotate(h, p, H_FS, ax0, ax1, ax2, tw0, tw1, tw2)
-    h[p, H_N], h[p, H_N + 1], h[p, H_N + 2] = n0, n1, n2
+    f0, f1, f2 = _rotated(h[H_FS], h[H_FS + 1], h[H_FS + 2], ax0, ax1, ax2, tw0, tw1, tw2)
 
     # shear: keep the rotated force in the tangent plane, add the increment, cap by Coulomb
-    f0, f1, f2 = h[p, H_FS], h[p, H_FS + 1], h[p, H_FS + 2]
     fdn = f0 * n0 + f1 * n1 + f2 * n2
     f0 = f0 - fdn * n0 - ks * vt0 * dt
     f1 = f1 - fdn * n1 - ks * vt1 * dt
@@ -178,17 +180,16 @@ def _tangential(h, p, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, 
         f0 *= scale
         f1 *= scale
         f2 *= scale
-    h[p, H_FS], h[p, H_FS + 1], h[p, H_FS + 2] = f0, f1, f2
 
     m0 = 0.0
     m1 = 0.0
     m2 = 0.0
     rmin = min(ri, rj)
     wn = wr0 * n0 + wr1 * n1 + wr2 * n2
+    r0, r1, r2 = h[H_MR], h[H_MR + 1], h[H_MR + 2]
     if rolling:
         kr = alpha_r * ks * ri * rj
-        _rotate(h, p, H_MR, ax0, ax1, ax2, tw0, tw1, tw2)
-        r0, r1, r2 = h[p, H_MR], h[p, H_MR + 1], h[p, H_MR + 2]
+        r0, r1, r2 = _rotated(r0, r1, r2, ax0, ax1, ax2, tw0, tw1, tw2)
         rdn = r0 * n0 + r1 * n1 + r2 * n2
         r0 = r0 - rdn * n0 - kr * (wr0 - wn * n0) * dt
         r1 = r1 - rdn * n1 - kr * (wr1 - wn * n1) * dt
@@ -200,49 +201,48 @@ def _tangential(h, p, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, 
             r0 *= scale
             r1 *= scale
             r2 *= scale
-        h[p, H_MR], h[p, H_MR + 1], h[p, H_MR + 2] = r0, r1, r2
         m0 += r0
         m1 += r1
         m2 += r2
+    mt = h[H_MT]
     if twisting:
         ktw = alpha_tw * ks * ri * rj
-        mt = h[p, H_MT] - ktw * wn * dt
+        mt = mt - ktw * wn * dt
         if eta_tw >= 0.0:
             tmax = eta_tw * rmin * fn
             if mt > tmax:
                 mt = tmax
             elif mt < -tmax:
                 mt = -tmax
-        h[p, H_MT] = mt
         m0 += mt * n0
         m1 += mt * n1
         m2 += mt * n2
-    return f0, f1, f2, m0, m1, m2
+    return f0, f1, f2, r0, r1, r2, mt, m0, m1, m2
 
 
 @jit(inline="always")
-def linear_rolling_law(h, p, ri, rj, overlap, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n,
+def linear_rolling_law(h, ri, rj, overlap, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n,
                        dt, young, nu, alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting):
-    """One contact of the paper's law: update its history row ``h[p]`` and return the force and
-    moment on j.
+    """One contact of the paper's law, from its history ``h`` (10-tuple, see :func:`_tangential`).
 
     Inputs: radii, overlap (> 0), unit normal (i to j), tangential relative velocity of j with
     respect to i at the contact, relative angular velocity w_j - w_i, the spin (w_i + w_j).n,
-    the time step and the material scalars. Returns (fx, fy, fz, mx, my, mz, kn): the force on j
-    (the opposite acts on i), the rolling + twisting moment on j (the opposite acts on i) and the
-    normal stiffness.
+    the time step and the material scalars. Returns (fx, fy, fz, mx, my, mz, kn, fs (3),
+    mr (3), mt): the force on j (the opposite acts on i), the rolling + twisting moment on j (the
+    opposite acts on i), the normal stiffness, and the contact's new shear force, rolling and
+    twisting moments (its history, with the normal n).
     """
     kn = 2.0 * young * ri * rj / (ri + rj)
     ks = nu * kn
     fn = kn * overlap
-    f0, f1, f2, m0, m1, m2 = _tangential(h, p, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2,
-                                         wr0, wr1, wr2, wsum_n, dt, alpha_r, alpha_tw, tan_phi,
-                                         eta_r, eta_tw, rolling, twisting)
-    return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, m0, m1, m2, kn
+    f0, f1, f2, r0, r1, r2, mt, m0, m1, m2 = _tangential(
+        h, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n, dt,
+        alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting)
+    return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, m0, m1, m2, kn, f0, f1, f2, r0, r1, r2, mt
 
 
 @jit(inline="always")
-def hertz_dashpot_law(h, p, ri, rj, overlap, n0, n1, n2, vn, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n,
+def hertz_dashpot_law(h, ri, rj, overlap, n0, n1, n2, vn, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n,
                       dt, young, nu, alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting,
                       exponent, p_ref, beta, density):
     """The law with a pressure-dependent stiffness (``exponent`` alpha, ``p_ref``) and a normal
@@ -261,9 +261,9 @@ def hertz_dashpot_law(h, p, ri, rj, overlap, n0, n1, n2, vn, vt0, vt1, vt2, wr0,
     else:
         fn = kn * overlap
     ks = nu * kn
-    f0, f1, f2, m0, m1, m2 = _tangential(h, p, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2,
-                                         wr0, wr1, wr2, wsum_n, dt, alpha_r, alpha_tw, tan_phi,
-                                         eta_r, eta_tw, rolling, twisting)
+    f0, f1, f2, r0, r1, r2, mt, m0, m1, m2 = _tangential(
+        h, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n, dt,
+        alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting)
     if beta > 0.0:
         mi = density * ri * ri * ri
         mj = density * rj * rj * rj
@@ -271,7 +271,7 @@ def hertz_dashpot_law(h, p, ri, rj, overlap, n0, n1, n2, vn, vt0, vt1, vt2, wr0,
         fn = fn - 2.0 * beta * math.sqrt(mstar * kn) * vn
         if fn < 0.0:
             fn = 0.0
-    return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, m0, m1, m2, kn
+    return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, m0, m1, m2, kn, f0, f1, f2, r0, r1, r2, mt
 
 
 @jit(inline="always")
@@ -350,21 +350,27 @@ def _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, extra, dt):
     v2 = u[j, 2] - u[i, 2] + g[15] * d0 + g[16] * d1 + g[17] * d2 + (c0 * n1 - c1 * n0)
     vn = v0 * n0 + v1 * n1 + v2 * n2
     wsum_n = (wi0 + wj0) * n0 + (wi1 + wj1) * n1 + (wi2 + wj2) * n2
+    h = (hist[p, 0], hist[p, 1], hist[p, 2], hist[p, 3], hist[p, 4], hist[p, 5], hist[p, 6],
+         hist[p, 7], hist[p, 8], hist[p, 9])
     if extra is None:  # pruned at compile time: one law per compiled loop
-        fx, fy, fz, mx, my, mz, kn = linear_rolling_law(
-            hist, p, ri, rj, overlap, n0, n1, n2,
+        fx, fy, fz, mx, my, mz, kn, f0, f1, f2, r0, r1, r2, mt = linear_rolling_law(
+            h, ri, rj, overlap, n0, n1, n2,
             v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
             wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
             law[0], law[1], law[2], law[3], law[4], law[5], law[6], law[7] != 0.0, law[8] != 0.0,
         )
     else:
-        fx, fy, fz, mx, my, mz, kn = hertz_dashpot_law(
-            hist, p, ri, rj, overlap, n0, n1, n2, vn,
+        fx, fy, fz, mx, my, mz, kn, f0, f1, f2, r0, r1, r2, mt = hertz_dashpot_law(
+            h, ri, rj, overlap, n0, n1, n2, vn,
             v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
             wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
             law[0], law[1], law[2], law[3], law[4], law[5], law[6], law[7] != 0.0, law[8] != 0.0,
             extra[0], extra[1], extra[2], extra[3],
         )
+    hist[p, H_FS], hist[p, H_FS + 1], hist[p, H_FS + 2] = f0, f1, f2
+    hist[p, H_MR], hist[p, H_MR + 1], hist[p, H_MR + 2] = r0, r1, r2
+    hist[p, H_MT] = mt
+    hist[p, H_N], hist[p, H_N + 1], hist[p, H_N + 2] = n0, n1, n2
     # torques of the force about each centre: lever arms to the middle of the overlap
     li = ri - 0.5 * overlap
     lj = rj - 0.5 * overlap
