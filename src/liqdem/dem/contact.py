@@ -43,9 +43,10 @@ import math
 
 import numba
 import numpy as np
+from numba import uint64 as _index
 
 from ._jit import jit
-from .neighbours import H_FS, H_MR, H_MT, H_N, PAIR_BLOCK, branch_vector
+from .neighbours import H_FS, H_MR, H_MT, H_N, HISTORY, PAIR_BLOCK, branch_vector
 
 # material parameter vector layout
 (M_YOUNG, M_NU, M_ALPHA_R, M_ALPHA_TW, M_TAN_PHI, M_ETA_R, M_ETA_TW, M_ROLLING, M_TWISTING,
@@ -308,77 +309,173 @@ def law_parameters(mat) -> tuple:
     return law, extra
 
 
+# The contact loop works on blocks of PAIR_BLOCK pairs in three passes: a scalar pass gathers the
+# touching pairs' inputs into a block buffer (one row of PAIR_BLOCK entries per field), the law
+# runs over the buffer in place (contiguous rows and no branches the compiler cannot turn into
+# selects: it is compiled to SIMD code, several contacts per instruction), and a scalar pass
+# stores the histories and adds the forces to the particles. Buffer rows, inputs:
+# branch vector (3), affine + fluctuating relative velocity u_j - u_i + L d (3), spins w_i (3)
+# and w_j (3), radii Ri, Rj, the history row (HISTORY); after the law: force on j (in the
+# velocity rows), torques on i and on j (in the spin rows), the new history.
+B_D, B_DV, B_WI, B_WJ, B_RI, B_RJ, B_H = 0, 3, 6, 9, 12, 13, 14
+B_F, B_TI, B_TJ = B_DV, B_WI, B_WJ
+N_BUFFER_ROWS = B_H + HISTORY
+# entries per buffer row: one cache line more than a block, so that the rows of one column do not
+# all fall in the same few cache sets (a stride of a power of two bytes thrashes the L1 cache)
+BUFFER_STRIDE = PAIR_BLOCK + 8
+N_BLOCK_SUMS = 14  # stress (9), affine axial stiffness (3), contacts, sum of contact forces
+
+
 @jit(inline="always")
-def _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, extra, dt):
-    """The interaction of pair ``p``: geometry from the cell ``g`` (H and L, row-major), the
-    relative motion, then the contact law. Returns (touching, force on j (3), torque on i (3),
-    torque on j (3), branch vector (3), normal (3), kn); a pair that is not touching loses its
-    history.
+def _at(row, q):
+    """Index of entry q of a buffer row."""
+    return row * BUFFER_STRIDE + q
+
+
+def block_buffer() -> tuple:
+    """(buffer, pair index) of one block: the scratch the contact loop's passes share."""
+    return np.empty(N_BUFFER_ROWS * BUFFER_STRIDE), np.empty(PAIR_BLOCK, dtype=np.uint64)
+
+
+@jit(inline="always")
+def _gather(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
+    """Pass 1 on pairs p0 <= p < p1 (at most PAIR_BLOCK): the branch vector from the cell ``g``
+    (H and L, row-major); each touching pair's inputs go to the next buffer column, its index to
+    ``idx``; a pair that is not touching loses its history. Returns the number of touching pairs.
     """
-    i = pi[p]
-    j = pj[p]
-    a0 = s[j, 0] + shift[p, 0] - s[i, 0]
-    a1 = s[j, 1] + shift[p, 1] - s[i, 1]
-    a2 = s[j, 2] + shift[p, 2] - s[i, 2]
-    d0 = g[0] * a0 + g[1] * a1 + g[2] * a2
-    d1 = g[3] * a0 + g[4] * a1 + g[5] * a2
-    d2 = g[6] * a0 + g[7] * a1 + g[8] * a2
-    dist2 = d0 * d0 + d1 * d1 + d2 * d2
-    ri = r[i]
-    rj = r[j]
-    rsum = ri + rj
-    if dist2 >= rsum * rsum:
-        if hist[p, H_N] != 0.0 or hist[p, H_N + 1] != 0.0 or hist[p, H_N + 2] != 0.0:
-            for c in range(hist.shape[1]):
-                hist[p, c] = 0.0
-        return (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                d0, d1, d2, 0.0, 0.0, 0.0, 0.0)
-    dist = math.sqrt(dist2)
-    inv = 1.0 / dist
-    n0 = d0 * inv
-    n1 = d1 * inv
-    n2 = d2 * inv
-    overlap = rsum - dist
-    # velocity of j relative to i at the contact: fluctuation + affine (L d) + spins
-    wi0, wi1, wi2 = w[i, 0], w[i, 1], w[i, 2]
-    wj0, wj1, wj2 = w[j, 0], w[j, 1], w[j, 2]
-    c0 = -(rj * wj0 + ri * wi0)
-    c1 = -(rj * wj1 + ri * wi1)
-    c2 = -(rj * wj2 + ri * wi2)
-    v0 = u[j, 0] - u[i, 0] + g[9] * d0 + g[10] * d1 + g[11] * d2 + (c1 * n2 - c2 * n1)
-    v1 = u[j, 1] - u[i, 1] + g[12] * d0 + g[13] * d1 + g[14] * d2 + (c2 * n0 - c0 * n2)
-    v2 = u[j, 2] - u[i, 2] + g[15] * d0 + g[16] * d1 + g[17] * d2 + (c0 * n1 - c1 * n0)
-    vn = v0 * n0 + v1 * n1 + v2 * n2
-    wsum_n = (wi0 + wj0) * n0 + (wi1 + wj1) * n1 + (wi2 + wj2) * n2
-    h = (hist[p, 0], hist[p, 1], hist[p, 2], hist[p, 3], hist[p, 4], hist[p, 5], hist[p, 6],
-         hist[p, 7], hist[p, 8], hist[p, 9])
-    if extra is None:  # pruned at compile time: one law per compiled loop
-        fx, fy, fz, mx, my, mz, kn, f0, f1, f2, r0, r1, r2, mt = linear_rolling_law(
-            h, ri, rj, overlap, n0, n1, n2,
-            v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
-            wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
-            law[0], law[1], law[2], law[3], law[4], law[5], law[6], law[7] != 0.0, law[8] != 0.0,
-        )
-    else:
-        fx, fy, fz, mx, my, mz, kn, f0, f1, f2, r0, r1, r2, mt = hertz_dashpot_law(
-            h, ri, rj, overlap, n0, n1, n2, vn,
-            v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
-            wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
-            law[0], law[1], law[2], law[3], law[4], law[5], law[6], law[7] != 0.0, law[8] != 0.0,
-            extra[0], extra[1], extra[2], extra[3],
-        )
-    hist[p, H_FS], hist[p, H_FS + 1], hist[p, H_FS + 2] = f0, f1, f2
-    hist[p, H_MR], hist[p, H_MR + 1], hist[p, H_MR + 2] = r0, r1, r2
-    hist[p, H_MT] = mt
-    hist[p, H_N], hist[p, H_N + 1], hist[p, H_N + 2] = n0, n1, n2
-    # torques of the force about each centre: lever arms to the middle of the overlap
-    li = ri - 0.5 * overlap
-    lj = rj - 0.5 * overlap
-    tx = n1 * fz - n2 * fy
-    ty = n2 * fx - n0 * fz
-    tz = n0 * fy - n1 * fx
-    return (True, fx, fy, fz, -li * tx - mx, -li * ty - my, -li * tz - mz,
-            -lj * tx + mx, -lj * ty + my, -lj * tz + mz, d0, d1, d2, n0, n1, n2, kn)
+    nc = 0
+    for p in range(_index(p0), _index(p1)):  # unsigned indices: no negative-index wraparound
+        i = _index(pi[p])
+        j = _index(pj[p])
+        a0 = s[j, 0] + shift[p, 0] - s[i, 0]
+        a1 = s[j, 1] + shift[p, 1] - s[i, 1]
+        a2 = s[j, 2] + shift[p, 2] - s[i, 2]
+        d0 = g[0] * a0 + g[1] * a1 + g[2] * a2
+        d1 = g[3] * a0 + g[4] * a1 + g[5] * a2
+        d2 = g[6] * a0 + g[7] * a1 + g[8] * a2
+        ri = r[i]
+        rj = r[j]
+        rsum = ri + rj
+        if d0 * d0 + d1 * d1 + d2 * d2 >= rsum * rsum:
+            if hist[p, H_N] != 0.0 or hist[p, H_N + 1] != 0.0 or hist[p, H_N + 2] != 0.0:
+                for c in range(HISTORY):
+                    hist[p, c] = 0.0
+            continue
+        idx[nc] = p
+        buf[_at(B_D, nc)] = d0
+        buf[_at(B_D + 1, nc)] = d1
+        buf[_at(B_D + 2, nc)] = d2
+        buf[_at(B_DV, nc)] = u[j, 0] - u[i, 0] + g[9] * d0 + g[10] * d1 + g[11] * d2
+        buf[_at(B_DV + 1, nc)] = u[j, 1] - u[i, 1] + g[12] * d0 + g[13] * d1 + g[14] * d2
+        buf[_at(B_DV + 2, nc)] = u[j, 2] - u[i, 2] + g[15] * d0 + g[16] * d1 + g[17] * d2
+        for k in range(3):
+            buf[_at(B_WI + k, nc)] = w[i, k]
+            buf[_at(B_WJ + k, nc)] = w[j, k]
+        buf[_at(B_RI, nc)] = ri
+        buf[_at(B_RJ, nc)] = rj
+        for c in range(HISTORY):
+            buf[_at(B_H + c, nc)] = hist[p, c]
+        nc += 1
+    return nc
+
+
+@jit(inline="always")
+def _law(nc, buf, law, extra, dt):
+    """Pass 2: the contact law of the ``nc`` buffered contacts, in place (see the buffer rows);
+    returns the block's sums (N_BLOCK_SUMS: sum of F_j (x) d row-major, the affine axial
+    stiffness sums kn |d|^2 n_k^4, the number of contacts, the sum of contact force magnitudes).
+    """
+    s_xx = s_xy = s_xz = s_yx = s_yy = s_yz = s_zx = s_zy = s_zz = 0.0
+    k_x = k_y = k_z = 0.0
+    fsum = 0.0
+    for q in range(nc):
+        d0 = buf[_at(B_D, q)]
+        d1 = buf[_at(B_D + 1, q)]
+        d2 = buf[_at(B_D + 2, q)]
+        ri = buf[_at(B_RI, q)]
+        rj = buf[_at(B_RJ, q)]
+        dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        inv = 1.0 / dist
+        n0 = d0 * inv
+        n1 = d1 * inv
+        n2 = d2 * inv
+        overlap = ri + rj - dist
+        # velocity of j relative to i at the contact: fluctuation + affine (L d) + spins
+        wi0, wi1, wi2 = buf[_at(B_WI, q)], buf[_at(B_WI + 1, q)], buf[_at(B_WI + 2, q)]
+        wj0, wj1, wj2 = buf[_at(B_WJ, q)], buf[_at(B_WJ + 1, q)], buf[_at(B_WJ + 2, q)]
+        c0 = -(rj * wj0 + ri * wi0)
+        c1 = -(rj * wj1 + ri * wi1)
+        c2 = -(rj * wj2 + ri * wi2)
+        v0 = buf[_at(B_DV, q)] + (c1 * n2 - c2 * n1)
+        v1 = buf[_at(B_DV + 1, q)] + (c2 * n0 - c0 * n2)
+        v2 = buf[_at(B_DV + 2, q)] + (c0 * n1 - c1 * n0)
+        vn = v0 * n0 + v1 * n1 + v2 * n2
+        wsum_n = (wi0 + wj0) * n0 + (wi1 + wj1) * n1 + (wi2 + wj2) * n2
+        h = (buf[_at(B_H, q)], buf[_at(B_H + 1, q)], buf[_at(B_H + 2, q)], buf[_at(B_H + 3, q)],
+             buf[_at(B_H + 4, q)], buf[_at(B_H + 5, q)], buf[_at(B_H + 6, q)], buf[_at(B_H + 7, q)],
+             buf[_at(B_H + 8, q)], buf[_at(B_H + 9, q)])
+        if extra is None:  # pruned at compile time: one law per compiled loop
+            fx, fy, fz, mx, my, mz, kn, f0, f1, f2, r0, r1, r2, mt = linear_rolling_law(
+                h, ri, rj, overlap, n0, n1, n2,
+                v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
+                wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
+                law[0], law[1], law[2], law[3], law[4], law[5], law[6], law[7] != 0.0, law[8] != 0.0,
+            )
+        else:
+            fx, fy, fz, mx, my, mz, kn, f0, f1, f2, r0, r1, r2, mt = hertz_dashpot_law(
+                h, ri, rj, overlap, n0, n1, n2, vn,
+                v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
+                wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
+                law[0], law[1], law[2], law[3], law[4], law[5], law[6], law[7] != 0.0, law[8] != 0.0,
+                extra[0], extra[1], extra[2], extra[3],
+            )
+        buf[_at(B_H + H_FS, q)] = f0
+        buf[_at(B_H + H_FS + 1, q)] = f1
+        buf[_at(B_H + H_FS + 2, q)] = f2
+        buf[_at(B_H + H_MR, q)] = r0
+        buf[_at(B_H + H_MR + 1, q)] = r1
+        buf[_at(B_H + H_MR + 2, q)] = r2
+        buf[_at(B_H + H_MT, q)] = mt
+        buf[_at(B_H + H_N, q)] = n0
+        buf[_at(B_H + H_N + 1, q)] = n1
+        buf[_at(B_H + H_N + 2, q)] = n2
+        # torques of the force about each centre: lever arms to the middle of the overlap
+        li = ri - 0.5 * overlap
+        lj = rj - 0.5 * overlap
+        tx = n1 * fz - n2 * fy
+        ty = n2 * fx - n0 * fz
+        tz = n0 * fy - n1 * fx
+        buf[_at(B_F, q)] = fx
+        buf[_at(B_F + 1, q)] = fy
+        buf[_at(B_F + 2, q)] = fz
+        buf[_at(B_TI, q)] = -li * tx - mx
+        buf[_at(B_TI + 1, q)] = -li * ty - my
+        buf[_at(B_TI + 2, q)] = -li * tz - mz
+        buf[_at(B_TJ, q)] = -lj * tx + mx
+        buf[_at(B_TJ + 1, q)] = -lj * ty + my
+        buf[_at(B_TJ + 2, q)] = -lj * tz + mz
+        s_xx += fx * d0
+        s_xy += fx * d1
+        s_xz += fx * d2
+        s_yx += fy * d0
+        s_yy += fy * d1
+        s_yz += fy * d2
+        s_zx += fz * d0
+        s_zy += fz * d1
+        s_zz += fz * d2
+        k_x += kn * d0 * d0 * n0 * n0
+        k_y += kn * d1 * d1 * n1 * n1
+        k_z += kn * d2 * d2 * n2 * n2
+        fsum += math.sqrt(fx * fx + fy * fy + fz * fz)
+    return (s_xx, s_xy, s_xz, s_yx, s_yy, s_yz, s_zx, s_zy, s_zz, k_x, k_y, k_z, float(nc), fsum)
+
+
+@jit(inline="always")
+def _store_history(nc, buf, idx, hist):
+    for q in range(nc):
+        p = idx[q]
+        for c in range(HISTORY):
+            hist[p, c] = buf[_at(B_H + c, q)]
 
 
 @jit
@@ -406,51 +503,27 @@ def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, 
         for k in range(3):
             force[i, k] = 0.0
             torque[i, k] = 0.0
+    for k in range(N_BLOCK_SUMS):
+        sums[k] = 0.0
     g = _geometry_tuple(H, L)
-    # local accumulators (not the output array) so they stay in registers
-    s_xx = s_xy = s_xz = s_yx = s_yy = s_yz = s_zx = s_zy = s_zz = 0.0
-    k_x = k_y = k_z = 0.0
-    contacts = 0.0
-    fsum = 0.0
-    for p in range(npairs):
-        (touch, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
-         d0, d1, d2, n0, n1, n2, kn) = _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, extra, dt)
-        if not touch:
-            continue
-        i = pi[p]
-        j = pj[p]
-        force[i, 0] -= fx
-        force[i, 1] -= fy
-        force[i, 2] -= fz
-        force[j, 0] += fx
-        force[j, 1] += fy
-        force[j, 2] += fz
-        torque[i, 0] += tix
-        torque[i, 1] += tiy
-        torque[i, 2] += tiz
-        torque[j, 0] += tjx
-        torque[j, 1] += tjy
-        torque[j, 2] += tjz
-        s_xx += fx * d0
-        s_xy += fx * d1
-        s_xz += fx * d2
-        s_yx += fy * d0
-        s_yy += fy * d1
-        s_yz += fy * d2
-        s_zx += fz * d0
-        s_zy += fz * d1
-        s_zz += fz * d2
-        k_x += kn * d0 * d0 * n0 * n0
-        k_y += kn * d1 * d1 * n1 * n1
-        k_z += kn * d2 * d2 * n2 * n2
-        contacts += 1.0
-        fsum += math.sqrt(fx * fx + fy * fy + fz * fz)
-    sums[0], sums[1], sums[2] = s_xx, s_xy, s_xz
-    sums[3], sums[4], sums[5] = s_yx, s_yy, s_yz
-    sums[6], sums[7], sums[8] = s_zx, s_zy, s_zz
-    sums[9], sums[10], sums[11] = k_x, k_y, k_z
-    sums[12] = contacts
-    sums[13] = fsum
+    buf = np.empty(N_BUFFER_ROWS * BUFFER_STRIDE)
+    idx = np.empty(PAIR_BLOCK, dtype=np.uint64)
+    for p0 in range(0, npairs, PAIR_BLOCK):
+        nc = _gather(p0, min(npairs, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, buf, idx)
+        acc = _law(nc, buf, law, extra, dt)
+        _store_history(nc, buf, idx, hist)
+        for q in range(nc):
+            p = idx[q]
+            i = _index(pi[p])
+            j = _index(pj[p])
+            for k in range(3):
+                f = buf[_at(B_F + k, q)]
+                force[i, k] -= f
+                force[j, k] += f
+                torque[i, k] += buf[_at(B_TI + k, q)]
+                torque[j, k] += buf[_at(B_TJ + k, q)]
+        for k in range(N_BLOCK_SUMS):  # block by block, in order: the threaded loop's sums
+            sums[k] += acc[k]
 
 
 @jit
@@ -478,35 +551,23 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
     g = _geometry_tuple(H, L)
     nblocks = (npairs + PAIR_BLOCK - 1) // PAIR_BLOCK
     for b in numba.prange(nblocks):
-        acc = np.zeros(14)
-        for p in range(b * PAIR_BLOCK, min(npairs, (b + 1) * PAIR_BLOCK)):
-            (touch, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz,
-             d0, d1, d2, n0, n1, n2, kn) = _pair(p, s, u, w, r, pi, pj, shift, hist, g, law, extra, dt)
-            pair_out[p, 0] = fx
-            pair_out[p, 1] = fy
-            pair_out[p, 2] = fz
-            pair_out[p, 3] = tix
-            pair_out[p, 4] = tiy
-            pair_out[p, 5] = tiz
-            pair_out[p, 6] = tjx
-            pair_out[p, 7] = tjy
-            pair_out[p, 8] = tjz
-            if touch:
-                acc[0] += fx * d0
-                acc[1] += fx * d1
-                acc[2] += fx * d2
-                acc[3] += fy * d0
-                acc[4] += fy * d1
-                acc[5] += fy * d2
-                acc[6] += fz * d0
-                acc[7] += fz * d1
-                acc[8] += fz * d2
-                acc[9] += kn * d0 * d0 * n0 * n0
-                acc[10] += kn * d1 * d1 * n1 * n1
-                acc[11] += kn * d2 * d2 * n2 * n2
-                acc[12] += 1.0
-                acc[13] += math.sqrt(fx * fx + fy * fy + fz * fz)
-        for k in range(14):
+        p0 = b * PAIR_BLOCK
+        p1 = min(npairs, p0 + PAIR_BLOCK)
+        buf = np.empty(N_BUFFER_ROWS * BUFFER_STRIDE)
+        idx = np.empty(PAIR_BLOCK, dtype=np.uint64)
+        nc = _gather(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx)
+        acc = _law(nc, buf, law, extra, dt)
+        _store_history(nc, buf, idx, hist)
+        for p in range(p0, p1):
+            for k in range(9):
+                pair_out[p, k] = 0.0
+        for q in range(nc):
+            p = idx[q]
+            for k in range(3):
+                pair_out[p, k] = buf[_at(B_F + k, q)]
+                pair_out[p, 3 + k] = buf[_at(B_TI + k, q)]
+                pair_out[p, 6 + k] = buf[_at(B_TJ + k, q)]
+        for k in range(N_BLOCK_SUMS):
             block_sums[b, k] = acc[k]
     n = s.shape[0]
     for i in numba.prange(n):
