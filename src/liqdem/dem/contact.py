@@ -46,7 +46,17 @@ import numpy as np
 from numba import uint64 as _index
 
 from ._jit import jit
-from .neighbours import H_FS, H_MR, H_MT, H_N, HISTORY, PAIR_BLOCK, branch_vector
+from .neighbours import (
+    H_FS,
+    H_MR,
+    H_MT,
+    H_N,
+    HISTORY,
+    MAX_CHUNKS,
+    PAIR_BLOCK,
+    PARTICLES_PER_CHUNK,
+    branch_vector,
+)
 
 # material parameter vector layout
 (M_YOUNG, M_NU, M_ALPHA_R, M_ALPHA_TW, M_TAN_PHI, M_ETA_R, M_ETA_TW, M_ROLLING, M_TWISTING,
@@ -526,78 +536,122 @@ def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, 
             sums[k] += acc[k]
 
 
+@jit(inline="always")
+def parallel_chunks(n):
+    """The number of particle chunks of the threaded contact loop: fixed by ``n`` alone, so the
+    results do not depend on the number of threads."""
+    return max(1, min(n // PARTICLES_PER_CHUNK, MAX_CHUNKS))
+
+
+
 @jit
 def contact_forces_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force,
-                            torque, sums, start, jstart, jpairs, pair_out, block_sums):
+                            torque, sums, start, foreign, foreign_j, chunk_sums):
     """The same as :func:`contact_forces`, on all threads, with results independent of the
-    number of threads: pass 1 computes each pair into its own row of ``pair_out`` (force on j,
-    torque on i, torque on j) and each fixed block of pairs its own row of ``block_sums``;
-    pass 2 gathers every particle's force in a fixed order (its pairs as i, then as j, via the
-    ``jstart``/``jpairs`` index); the block sums are added in order.
-    """
+    number of threads (:func:`contact_loop_parallel`)."""
     if _is_linear(mat):
         contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat),
-                              None, dt, force, torque, sums, start, jstart, jpairs, pair_out, block_sums)
+                              None, dt, force, torque, sums, start, foreign, foreign_j, chunk_sums)
     else:
         contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat),
-                              _extra_tuple(mat), dt, force, torque, sums, start, jstart, jpairs, pair_out,
-                              block_sums)
+                              _extra_tuple(mat), dt, force, torque, sums, start, foreign, foreign_j,
+                              chunk_sums)
+
+
+@jit(inline="always")
+def _chunk_start(c, n, nchunks):
+    """First particle of chunk c: j is in chunk floor(j nchunks / n)."""
+    return (c * n + nchunks - 1) // nchunks
 
 
 @jit(parallel=True)
 def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force,
-                          torque, sums, start, jstart, jpairs, pair_out, block_sums):
-    """:func:`contact_forces_parallel` with the law's parameters as tuples, compiled for one law."""
+                          torque, sums, start, foreign, foreign_j, chunk_sums):
+    """:func:`contact_forces_parallel` with the law's parameters as tuples, compiled for one law.
+
+    The particles are cut into :func:`parallel_chunks` fixed ranges; a chunk owns the pairs whose
+    i is in its range (the pair list is sorted by i: ``start``) and the forces of its particles.
+    Pass 1, one chunk per task: its pairs in blocks, as in :func:`contact_loop`; the force on j
+    goes straight to j when j is the chunk's own, else to the chunk's list of foreign
+    contributions (``foreign``: force and torque on j, ``foreign_j``: j; at the chunk's own pair
+    slots, at most one per pair). Then the foreign contributions are grouped by the chunk of j,
+    in source order (a counting sort), and pass 2, one chunk per task, adds them to its
+    particles. Every sum is taken in an order that the thread count does not change.
+    """
+    n = s.shape[0]
     g = _geometry_tuple(H, L)
-    nblocks = (npairs + PAIR_BLOCK - 1) // PAIR_BLOCK
-    for b in numba.prange(nblocks):
-        p0 = b * PAIR_BLOCK
-        p1 = min(npairs, p0 + PAIR_BLOCK)
+    nchunks = parallel_chunks(n)
+    nforeign = np.zeros(nchunks, dtype=np.int64)
+    chunk_of = np.empty(n, dtype=np.int64)
+    for c in numba.prange(nchunks):
+        lo = _chunk_start(c, n, nchunks)
+        hi = _chunk_start(c + 1, n, nchunks)
+        for i in range(lo, hi):
+            chunk_of[i] = c
+            for k in range(3):
+                force[i, k] = 0.0
+                torque[i, k] = 0.0
+        for k in range(N_BLOCK_SUMS):
+            chunk_sums[c, k] = 0.0
         buf = np.empty(N_BUFFER_ROWS * BUFFER_STRIDE)
         idx = np.empty(PAIR_BLOCK, dtype=np.uint64)
-        nc = _gather(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx)
-        acc = _law(nc, buf, law, extra, dt)
-        _store_history(nc, buf, idx, hist)
-        for p in range(p0, p1):
-            for k in range(9):
-                pair_out[p, k] = 0.0
-        for q in range(nc):
-            p = idx[q]
+        first = start[lo]
+        last = start[hi]
+        nf = first
+        for p0 in range(first, last, PAIR_BLOCK):
+            nc = _gather(p0, min(last, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, buf, idx)
+            acc = _law(nc, buf, law, extra, dt)
+            _store_history(nc, buf, idx, hist)
+            for q in range(nc):
+                p = idx[q]
+                i = _index(pi[p])
+                j = pj[p]
+                own = lo <= j < hi
+                ju = _index(j)
+                for k in range(3):
+                    f = buf[_at(B_F + k, q)]
+                    force[i, k] -= f
+                    torque[i, k] += buf[_at(B_TI + k, q)]
+                    if own:
+                        force[ju, k] += f
+                        torque[ju, k] += buf[_at(B_TJ + k, q)]
+                    else:
+                        foreign[nf, k] = f
+                        foreign[nf, 3 + k] = buf[_at(B_TJ + k, q)]
+                if not own:
+                    foreign_j[nf] = j
+                    nf += 1
+            for k in range(N_BLOCK_SUMS):
+                chunk_sums[c, k] += acc[k]
+        nforeign[c] = nf - first
+    # the foreign contributions grouped by the chunk of j, each group in source order
+    group = np.zeros(nchunks + 1, dtype=np.int64)
+    for src in range(nchunks):
+        first = start[_chunk_start(src, n, nchunks)]
+        for e in range(first, first + nforeign[src]):
+            group[chunk_of[foreign_j[e]] + 1] += 1
+    for c in range(nchunks):
+        group[c + 1] += group[c]
+    fill = group[:-1].copy()
+    order = np.empty(group[nchunks], dtype=np.int64)
+    for src in range(nchunks):
+        first = start[_chunk_start(src, n, nchunks)]
+        for e in range(first, first + nforeign[src]):
+            c = chunk_of[foreign_j[e]]
+            order[fill[c]] = e
+            fill[c] += 1
+    for c in numba.prange(nchunks):
+        for m in range(group[c], group[c + 1]):
+            e = order[m]
+            j = foreign_j[e]
             for k in range(3):
-                pair_out[p, k] = buf[_at(B_F + k, q)]
-                pair_out[p, 3 + k] = buf[_at(B_TI + k, q)]
-                pair_out[p, 6 + k] = buf[_at(B_TJ + k, q)]
-        for k in range(N_BLOCK_SUMS):
-            block_sums[b, k] = acc[k]
-    n = s.shape[0]
-    for i in numba.prange(n):
-        f0 = f1 = f2 = t0 = t1 = t2 = 0.0
-        for p in range(start[i], start[i + 1]):
-            f0 -= pair_out[p, 0]
-            f1 -= pair_out[p, 1]
-            f2 -= pair_out[p, 2]
-            t0 += pair_out[p, 3]
-            t1 += pair_out[p, 4]
-            t2 += pair_out[p, 5]
-        for m in range(jstart[i], jstart[i + 1]):
-            p = jpairs[m]
-            f0 += pair_out[p, 0]
-            f1 += pair_out[p, 1]
-            f2 += pair_out[p, 2]
-            t0 += pair_out[p, 6]
-            t1 += pair_out[p, 7]
-            t2 += pair_out[p, 8]
-        force[i, 0] = f0
-        force[i, 1] = f1
-        force[i, 2] = f2
-        torque[i, 0] = t0
-        torque[i, 1] = t1
-        torque[i, 2] = t2
-    for k in range(14):
+                force[j, k] += foreign[e, k]
+                torque[j, k] += foreign[e, 3 + k]
+    for k in range(N_BLOCK_SUMS):
         sums[k] = 0.0
-    for b in range(nblocks):
-        for k in range(14):
-            sums[k] += block_sums[b, k]
+    for c in range(nchunks):
+        for k in range(N_BLOCK_SUMS):
+            sums[k] += chunk_sums[c, k]
 
 
 @jit

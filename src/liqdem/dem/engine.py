@@ -143,8 +143,7 @@ def _control(L, ctrl, sums, vol, t, dt):
 @jit
 def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs,
               s_ref, H_ref_inv, skin, rmax, law, extra, damping, ctrl, nsteps, sample_every,
-              samples, force, torque, sums, parallel, start, jstart, jpairs, pair_out,
-              block_sums):
+              samples, force, torque, sums, parallel, start, foreign, foreign_j, chunk_sums):
     """Run up to ``nsteps`` steps; return (steps done, status, samples written).
 
     ``law, extra`` are the contact law's parameter tuples (:func:`liqdem.dem.contact.law_parameters`):
@@ -161,8 +160,7 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs
         t = clock[0]
         if parallel:
             contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt,
-                                  force, torque, sums, start, jstart, jpairs, pair_out,
-                                  block_sums)
+                                  force, torque, sums, start, foreign, foreign_j, chunk_sums)
         else:
             contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force,
                          torque, sums)
@@ -230,6 +228,9 @@ class System:
         mass = density * 4.0 / 3.0 * np.pi * self.r**3
         self.inv_m = 1.0 / mass
         self.inv_I = 1.0 / (0.4 * mass * self.r**2)
+        # per velocity component, for the integrator's SIMD loops
+        self._inv_m3 = np.repeat(self.inv_m, 3)
+        self._inv_I3 = np.repeat(self.inv_I, 3)
         self.damping = float(damping)
         self.parallel = bool(parallel)
         self.skin = skin_factor * float(np.mean(self.r))
@@ -279,11 +280,11 @@ class System:
         law, extra = law_parameters(self.mat)
         while left > 0:
             done, status, k = run_steps(
-                self.s, self.u, self.w, self.r, self.inv_m, self.inv_I, self.H, self.L,
+                self.s, self.u, self.w, self.r, self._inv_m3, self._inv_I3, self.H, self.L,
                 self.clock, p.pi, p.pj, p.shift, p.hist, p.count, p.s_ref, p.H_ref_inv,
                 self.skin, self.rmax, law, extra, self.damping, ctrl, left, int(sample_every),
                 samples, self.force, self.torque, self.sums, self.parallel, p.start,
-                p.jstart, p.jpairs, p.pair_out, p.block_sums,
+                p.foreign, p.foreign_j, p.chunk_sums,
             )
             if k:
                 out.append(samples[:k].copy())

@@ -16,6 +16,7 @@ import math
 
 import numba
 import numpy as np
+from numba import uint64 as _index
 
 from ._jit import jit
 
@@ -31,42 +32,62 @@ def _damped(f, v, inv_m, dt, damping):
 
 
 @jit(inline="always")
-def _advance(i, s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref):
-    im = inv_m[i]
-    ii = inv_I[i]
-    u0 = u[i, 0] + dt * im * _damped(force[i, 0], u[i, 0], im, dt, damping)
-    u1 = u[i, 1] + dt * im * _damped(force[i, 1], u[i, 1], im, dt, damping)
-    u2 = u[i, 2] + dt * im * _damped(force[i, 2], u[i, 2], im, dt, damping)
-    u[i, 0] = u0
-    u[i, 1] = u1
-    u[i, 2] = u2
-    w[i, 0] += dt * ii * _damped(torque[i, 0], w[i, 0], ii, dt, damping)
-    w[i, 1] += dt * ii * _damped(torque[i, 1], w[i, 1], ii, dt, damping)
-    w[i, 2] += dt * ii * _damped(torque[i, 2], w[i, 2], ii, dt, damping)
-    s0 = s[i, 0] + dt * (Hinv[0, 0] * u0 + Hinv[0, 1] * u1 + Hinv[0, 2] * u2)
-    s1 = s[i, 1] + dt * (Hinv[1, 0] * u0 + Hinv[1, 1] * u1 + Hinv[1, 2] * u2)
-    s2 = s[i, 2] + dt * (Hinv[2, 0] * u0 + Hinv[2, 1] * u1 + Hinv[2, 2] * u2)
-    s[i, 0] = s0
-    s[i, 1] = s1
-    s[i, 2] = s2
-    a0 = s0 - s_ref[i, 0]
-    a1 = s1 - s_ref[i, 1]
-    a2 = s2 - s_ref[i, 2]
-    dx = Hn[0, 0] * a0 + Hn[0, 1] * a1 + Hn[0, 2] * a2
-    dy = Hn[1, 0] * a0 + Hn[1, 1] * a1 + Hn[1, 2] * a2
-    dz = Hn[2, 0] * a0 + Hn[2, 1] * a1 + Hn[2, 2] * a2
-    return dx * dx + dy * dy + dz * dz
+def _kick(v, f, inv_m3, dt, damping, i0, i1):
+    """v <- v + dt F_damped / m for particles i0 <= i < i1, component by component over the
+    flattened arrays; ``inv_m3`` holds each particle's inverse mass three times (so the loop is
+    SIMD code)."""
+    vf = v.reshape(-1)
+    ff = f.reshape(-1)
+    for k in range(_index(3 * i0), _index(3 * i1)):  # unsigned: no negative-index wraparound
+        im = inv_m3[k]
+        vf[k] += dt * im * _damped(ff[k], vf[k], im, dt, damping)
+
+
+@jit(inline="always")
+def per_component(inv_m, n):
+    """The inverse masses (or inertias) per velocity component: each particle's three times;
+    an array that already has 3 n entries is returned as it is."""
+    return inv_m if inv_m.shape[0] == 3 * n else np.repeat(inv_m, 3)
+
+
+@jit(inline="always")
+def _drift(s, u, Hinv, Hn, dt, s_ref, i0, i1):
+    """s <- s + H_old^-1 u dt for particles i0 <= i < i1; return the largest squared fluctuation
+    displacement |H_new (s - s_ref)|^2 among them."""
+    a00, a01, a02 = dt * Hinv[0, 0], dt * Hinv[0, 1], dt * Hinv[0, 2]
+    a10, a11, a12 = dt * Hinv[1, 0], dt * Hinv[1, 1], dt * Hinv[1, 2]
+    a20, a21, a22 = dt * Hinv[2, 0], dt * Hinv[2, 1], dt * Hinv[2, 2]
+    h00, h01, h02 = Hn[0, 0], Hn[0, 1], Hn[0, 2]
+    h10, h11, h12 = Hn[1, 0], Hn[1, 1], Hn[1, 2]
+    h20, h21, h22 = Hn[2, 0], Hn[2, 1], Hn[2, 2]
+    dmax = 0.0
+    for i in range(_index(i0), _index(i1)):
+        u0, u1, u2 = u[i, 0], u[i, 1], u[i, 2]
+        s0 = s[i, 0] + (a00 * u0 + a01 * u1 + a02 * u2)
+        s1 = s[i, 1] + (a10 * u0 + a11 * u1 + a12 * u2)
+        s2 = s[i, 2] + (a20 * u0 + a21 * u1 + a22 * u2)
+        s[i, 0] = s0
+        s[i, 1] = s1
+        s[i, 2] = s2
+        b0 = s0 - s_ref[i, 0]
+        b1 = s1 - s_ref[i, 1]
+        b2 = s2 - s_ref[i, 2]
+        dx = h00 * b0 + h01 * b1 + h02 * b2
+        dy = h10 * b0 + h11 * b1 + h12 * b2
+        dz = h20 * b0 + h21 * b1 + h22 * b2
+        dmax = max(dmax, dx * dx + dy * dy + dz * dz)
+    return dmax
 
 
 @jit
 def leapfrog(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref):
     """Advance velocities and reduced positions by one step; return the largest squared
-    fluctuation displacement since the reference positions ``s_ref``."""
-    dmax = 0.0
-    for i in range(s.shape[0]):
-        d2 = _advance(i, s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref)
-        dmax = max(dmax, d2)
-    return dmax
+    fluctuation displacement since the reference positions ``s_ref``. ``inv_m``, ``inv_I``: per
+    particle (n), or per component (3 n, see :func:`per_component`: what the engine passes)."""
+    n = s.shape[0]
+    _kick(u, force, per_component(inv_m, n), dt, damping, 0, n)
+    _kick(w, torque, per_component(inv_I, n), dt, damping, 0, n)
+    return _drift(s, u, Hinv, Hn, dt, s_ref, 0, n)
 
 
 @jit(parallel=True)
@@ -75,12 +96,14 @@ def leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, dampin
     n = s.shape[0]
     nblocks = (n + BLOCK - 1) // BLOCK
     block_max = np.zeros(nblocks)
+    inv_m3 = per_component(inv_m, n)
+    inv_I3 = per_component(inv_I, n)
     for b in numba.prange(nblocks):
-        m = 0.0
-        for i in range(b * BLOCK, min(n, (b + 1) * BLOCK)):
-            d2 = _advance(i, s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref)
-            m = max(m, d2)
-        block_max[b] = m
+        i0 = b * BLOCK
+        i1 = min(n, i0 + BLOCK)
+        _kick(u, force, inv_m3, dt, damping, i0, i1)
+        _kick(w, torque, inv_I3, dt, damping, i0, i1)
+        block_max[b] = _drift(s, u, Hinv, Hn, dt, s_ref, i0, i1)
     return block_max.max() if nblocks > 0 else 0.0
 
 

@@ -24,7 +24,10 @@ from .cell import inverse3, perpendicular_widths
 HISTORY = 10  # per-pair history: shear force (3), rolling moment (3), twisting moment, normal (3)
 H_FS, H_MR, H_MT, H_N = 0, 3, 6, 7
 
-PAIR_BLOCK = 256  # pairs per block of the parallel contact loop (fixed: thread-independent sums)
+PAIR_BLOCK = 256  # pairs per block of the contact loops (fixed: the block sums do not depend on threads)
+# the threaded contact loop cuts the particles into fixed chunks of about this many (at most MAX_CHUNKS)
+PARTICLES_PER_CHUNK = 512
+MAX_CHUNKS = 256
 
 BUILD_OK = 0
 BUILD_OVERFLOW = -1
@@ -232,22 +235,6 @@ def displacements2(s, s_ref, H):
 
 
 @jit
-def index_by_j(pj, count, n, jstart, jpairs):
-    """CSR of the pairs in which each particle is j (pair indices ascending)."""
-    for k in range(n + 1):
-        jstart[k] = 0
-    for p in range(count):
-        jstart[pj[p] + 1] += 1
-    for k in range(n):
-        jstart[k + 1] += jstart[k]
-    fill = jstart[:-1].copy()
-    for p in range(count):
-        j = pj[p]
-        jpairs[fill[j]] = p
-        fill[j] += 1
-
-
-@jit
 def brute_force_pairs(s, r, H, gap):
     """Reference O(N^2) search over every image within reach: rows (i, j, n0, n1, n2), i < j.
 
@@ -337,13 +324,12 @@ class PairList:
         self._index()
 
     def _index(self):
-        """The j-index and work arrays of the parallel contact loop."""
+        """The work arrays of the threaded contact loop (``contact_loop_parallel``): a slot per
+        pair for a contribution to a particle of another chunk, and each chunk's sums."""
         cap = self.capacity
-        self.jstart = np.zeros(self.n + 1, dtype=np.int64)
-        self.jpairs = np.zeros(cap, dtype=np.int64)
-        index_by_j(self.pj, self.count, self.n, self.jstart, self.jpairs)
-        self.pair_out = np.zeros((cap, 9))
-        self.block_sums = np.zeros(((cap + PAIR_BLOCK - 1) // PAIR_BLOCK, 14))
+        self.foreign = np.zeros((cap, 6))
+        self.foreign_j = np.zeros(cap, dtype=np.int64)
+        self.chunk_sums = np.zeros((MAX_CHUNKS, 14))
 
 
 def overlapping_particles(s: np.ndarray, r: np.ndarray, H: np.ndarray) -> np.ndarray:
