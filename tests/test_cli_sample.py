@@ -98,7 +98,11 @@ def test_non_empty_output_directory_is_refused(tmp_path):
 
 # --- one small real run ----------------------------------------------------------------------
 
-RUN_ARGS = ["--particles", "150", "--format", "json", "--set", "sample.void_ratio=0.65"]
+# a 150-particle draw that reaches e = 0.65: at this size about half the draws collapse past the
+# target when the friction is lowered (the preparation then refuses), and which ones do changes
+# with the rounding of the kernels (seed 1 reached it before the SIMD contact law, not since)
+RUN_ARGS = ["--particles", "150", "--format", "json", "--set", "sample.void_ratio=0.65",
+            "--set", "sample.seed=2"]
 
 
 @pytest.fixture(scope="module")

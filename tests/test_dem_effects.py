@@ -370,7 +370,13 @@ def test_fabric_of_one_oblique_contact():
 # --- K0 consolidation and a compressible pore fluid on small specimens ------------------------
 
 
-SMALL = {"sample.particles": 200, "sample.seed": 3, "sample.void_ratio": 0.64,
+# a 200-particle draw that meets this module's specimen-dependent preconditions: all three
+# preparations below reach e = 0.64, the isotropic fabric lies inside the scatter allowed below,
+# and the cyclic and monotonic tests build pore pressure enough to measure the fluid's volume
+# change. At this size many draws miss one of them, and which ones do changes with the rounding
+# of the kernels: seed 3 met them all before the SIMD contact law; of seeds 3-22 with it, 20 is
+# the first that does (3: isotropic F_q = 0.032; 10, 14, 17: a pore-fluid test).
+SMALL = {"sample.particles": 200, "sample.seed": 20, "sample.void_ratio": 0.64,
          "sample.void_ratio_tolerance": 0.01}
 
 

@@ -326,10 +326,14 @@ def law_parameters(mat) -> tuple:
 # stores the histories and adds the forces to the particles. Buffer rows, inputs:
 # branch vector (3), affine + fluctuating relative velocity u_j - u_i + L d (3), spins w_i (3)
 # and w_j (3), radii Ri, Rj, the history row (HISTORY); after the law: force on j (in the
-# velocity rows), torques on i and on j (in the spin rows), the new history.
+# velocity rows), torques on i and on j (in the spin rows), the new history, the normal stiffness.
+# The law's pass has no sums across contacts: a SIMD reduction would add in an order that depends
+# on how the compiler vectorised the loop (which differs between a kernel compiled in this process
+# and one loaded from the cache); the scalar pass adds the stress sums contact by contact.
 B_D, B_DV, B_WI, B_WJ, B_RI, B_RJ, B_H = 0, 3, 6, 9, 12, 13, 14
 B_F, B_TI, B_TJ = B_DV, B_WI, B_WJ
-N_BUFFER_ROWS = B_H + HISTORY
+B_KN = B_H + HISTORY  # written by the law: the normal stiffness
+N_BUFFER_ROWS = B_KN + 1
 # entries per buffer row: one cache line more than a block, so that the rows of one column do not
 # all fall in the same few cache sets (a stride of a power of two bytes thrashes the L1 cache)
 BUFFER_STRIDE = PAIR_BLOCK + 8
@@ -391,13 +395,7 @@ def _gather(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
 
 @jit(inline="always")
 def _law(nc, buf, law, extra, dt):
-    """Pass 2: the contact law of the ``nc`` buffered contacts, in place (see the buffer rows);
-    returns the block's sums (N_BLOCK_SUMS: sum of F_j (x) d row-major, the affine axial
-    stiffness sums kn |d|^2 n_k^4, the number of contacts, the sum of contact force magnitudes).
-    """
-    s_xx = s_xy = s_xz = s_yx = s_yy = s_yz = s_zx = s_zy = s_zz = 0.0
-    k_x = k_y = k_z = 0.0
-    fsum = 0.0
+    """Pass 2: the contact law of the ``nc`` buffered contacts, in place (see the buffer rows)."""
     for q in range(nc):
         d0 = buf[_at(B_D, q)]
         d1 = buf[_at(B_D + 1, q)]
@@ -409,7 +407,8 @@ def _law(nc, buf, law, extra, dt):
         n0 = d0 * inv
         n1 = d1 * inv
         n2 = d2 * inv
-        overlap = ri + rj - dist
+        # the gather's touching test and this distance may differ by an ulp: never a tensile force
+        overlap = max(ri + rj - dist, 0.0)
         # velocity of j relative to i at the contact: fluctuation + affine (L d) + spins
         wi0, wi1, wi2 = buf[_at(B_WI, q)], buf[_at(B_WI + 1, q)], buf[_at(B_WI + 2, q)]
         wj0, wj1, wj2 = buf[_at(B_WJ, q)], buf[_at(B_WJ + 1, q)], buf[_at(B_WJ + 2, q)]
@@ -464,20 +463,38 @@ def _law(nc, buf, law, extra, dt):
         buf[_at(B_TJ, q)] = -lj * tx + mx
         buf[_at(B_TJ + 1, q)] = -lj * ty + my
         buf[_at(B_TJ + 2, q)] = -lj * tz + mz
-        s_xx += fx * d0
-        s_xy += fx * d1
-        s_xz += fx * d2
-        s_yx += fy * d0
-        s_yy += fy * d1
-        s_yz += fy * d2
-        s_zx += fz * d0
-        s_zy += fz * d1
-        s_zz += fz * d2
-        k_x += kn * d0 * d0 * n0 * n0
-        k_y += kn * d1 * d1 * n1 * n1
-        k_z += kn * d2 * d2 * n2 * n2
-        fsum += math.sqrt(fx * fx + fy * fy + fz * fz)
-    return (s_xx, s_xy, s_xz, s_yx, s_yy, s_yz, s_zx, s_zy, s_zz, k_x, k_y, k_z, float(nc), fsum)
+        buf[_at(B_KN, q)] = kn
+
+
+@jit(inline="always")
+def _add_contact_sums(acc, row, buf, q):
+    """Add buffered contact q to the sums ``acc[row]`` (N_BLOCK_SUMS: sum of F_j (x) d row-major,
+    the affine axial stiffness sums kn |d|^2 n_k^4, the number of contacts, the sum of contact
+    force magnitudes)."""
+    d0 = buf[_at(B_D, q)]
+    d1 = buf[_at(B_D + 1, q)]
+    d2 = buf[_at(B_D + 2, q)]
+    fx = buf[_at(B_F, q)]
+    fy = buf[_at(B_F + 1, q)]
+    fz = buf[_at(B_F + 2, q)]
+    n0 = buf[_at(B_H + H_N, q)]
+    n1 = buf[_at(B_H + H_N + 1, q)]
+    n2 = buf[_at(B_H + H_N + 2, q)]
+    kn = buf[_at(B_KN, q)]
+    acc[row, 0] += fx * d0
+    acc[row, 1] += fx * d1
+    acc[row, 2] += fx * d2
+    acc[row, 3] += fy * d0
+    acc[row, 4] += fy * d1
+    acc[row, 5] += fy * d2
+    acc[row, 6] += fz * d0
+    acc[row, 7] += fz * d1
+    acc[row, 8] += fz * d2
+    acc[row, 9] += kn * d0 * d0 * n0 * n0
+    acc[row, 10] += kn * d1 * d1 * n1 * n1
+    acc[row, 11] += kn * d2 * d2 * n2 * n2
+    acc[row, 12] += 1.0
+    acc[row, 13] += math.sqrt(fx * fx + fy * fy + fz * fz)
 
 
 @jit(inline="always")
@@ -513,16 +530,16 @@ def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, 
         for k in range(3):
             force[i, k] = 0.0
             torque[i, k] = 0.0
-    for k in range(N_BLOCK_SUMS):
-        sums[k] = 0.0
+    acc = np.zeros((1, N_BLOCK_SUMS))
     g = _geometry_tuple(H, L)
     buf = np.empty(N_BUFFER_ROWS * BUFFER_STRIDE)
     idx = np.empty(PAIR_BLOCK, dtype=np.uint64)
     for p0 in range(0, npairs, PAIR_BLOCK):
         nc = _gather(p0, min(npairs, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, buf, idx)
-        acc = _law(nc, buf, law, extra, dt)
+        _law(nc, buf, law, extra, dt)
         _store_history(nc, buf, idx, hist)
         for q in range(nc):
+            _add_contact_sums(acc, 0, buf, q)
             p = idx[q]
             i = _index(pi[p])
             j = _index(pj[p])
@@ -532,8 +549,8 @@ def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, 
                 force[j, k] += f
                 torque[i, k] += buf[_at(B_TI + k, q)]
                 torque[j, k] += buf[_at(B_TJ + k, q)]
-        for k in range(N_BLOCK_SUMS):  # block by block, in order: the threaded loop's sums
-            sums[k] += acc[k]
+    for k in range(N_BLOCK_SUMS):
+        sums[k] = acc[0, k]
 
 
 @jit(inline="always")
@@ -600,9 +617,10 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
         nf = first
         for p0 in range(first, last, PAIR_BLOCK):
             nc = _gather(p0, min(last, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, buf, idx)
-            acc = _law(nc, buf, law, extra, dt)
+            _law(nc, buf, law, extra, dt)
             _store_history(nc, buf, idx, hist)
             for q in range(nc):
+                _add_contact_sums(chunk_sums, c, buf, q)
                 p = idx[q]
                 i = _index(pi[p])
                 j = pj[p]
@@ -621,8 +639,6 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
                 if not own:
                     foreign_j[nf] = j
                     nf += 1
-            for k in range(N_BLOCK_SUMS):
-                chunk_sums[c, k] += acc[k]
         nforeign[c] = nf - first
     # the foreign contributions grouped by the chunk of j, each group in source order
     group = np.zeros(nchunks + 1, dtype=np.int64)
