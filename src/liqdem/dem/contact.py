@@ -319,8 +319,8 @@ def law_parameters(mat) -> tuple:
     return law, extra
 
 
-# The contact loop works on blocks of PAIR_BLOCK pairs in three passes: a scalar pass gathers the
-# touching pairs' inputs into a block buffer (one row of PAIR_BLOCK entries per field), the law
+# The contact loop works on blocks of PAIR_BLOCK pairs in steps: a scalar gather puts the touching
+# pairs' inputs into a block buffer (one row of BUFFER_STRIDE entries per field), the law
 # runs over the buffer in place (contiguous rows and no branches the compiler cannot turn into
 # selects: it is compiled to SIMD code, several contacts per instruction), and a scalar pass
 # stores the histories and adds the forces to the particles. Buffer rows, inputs:
@@ -353,7 +353,7 @@ def block_buffer() -> tuple:
 
 @jit(inline="always")
 def _gather(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
-    """Pass 1 on pairs p0 <= p < p1 (at most PAIR_BLOCK): the branch vector from the cell ``g``
+    """The gather step on pairs p0 <= p < p1 (at most PAIR_BLOCK): the branch vector from the cell ``g``
     (H and L, row-major); each touching pair's inputs go to the next buffer column, its index to
     ``idx``; a pair that is not touching loses its history. Returns the number of touching pairs.
     """
@@ -395,7 +395,7 @@ def _gather(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
 
 @jit(inline="always")
 def _law(nc, buf, law, extra, dt):
-    """Pass 2: the contact law of the ``nc`` buffered contacts, in place (see the buffer rows)."""
+    """The law step: the contact law of the ``nc`` buffered contacts, in place (see the buffer rows)."""
     for q in range(nc):
         d0 = buf[_at(B_D, q)]
         d1 = buf[_at(B_D + 1, q)]
@@ -407,7 +407,7 @@ def _law(nc, buf, law, extra, dt):
         n0 = d0 * inv
         n1 = d1 * inv
         n2 = d2 * inv
-        # the gather's touching test and this distance may differ by an ulp: never a tensile force
+        # defensive (the gather's touching test computes the same distance): never a tensile force
         overlap = max(ri + rj - dist, 0.0)
         # velocity of j relative to i at the contact: fluctuation + affine (L d) + spins
         wi0, wi1, wi2 = buf[_at(B_WI, q)], buf[_at(B_WI + 1, q)], buf[_at(B_WI + 2, q)]
@@ -593,7 +593,8 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
     contributions (``foreign``: force and torque on j, ``foreign_j``: j; at the chunk's own pair
     slots, at most one per pair). Then the foreign contributions are grouped by the chunk of j,
     in source order (a counting sort), and pass 2, one chunk per task, adds them to its
-    particles. Every sum is taken in an order that the thread count does not change.
+    particles. Every sum is taken in an order that the thread count does not change. The pairs
+    are those of ``start`` (the list sorted by i, ``start[n] == npairs``, as the pair list keeps it).
     """
     n = s.shape[0]
     g = _geometry_tuple(H, L)

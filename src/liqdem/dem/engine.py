@@ -228,9 +228,6 @@ class System:
         mass = density * 4.0 / 3.0 * np.pi * self.r**3
         self.inv_m = 1.0 / mass
         self.inv_I = 1.0 / (0.4 * mass * self.r**2)
-        # per velocity component, for the integrator's SIMD loops
-        self._inv_m3 = np.repeat(self.inv_m, 3)
-        self._inv_I3 = np.repeat(self.inv_I, 3)
         self.damping = float(damping)
         self.parallel = bool(parallel)
         self.skin = skin_factor * float(np.mean(self.r))
@@ -278,9 +275,13 @@ class System:
         left = int(nsteps)
         p = self.pairs
         law, extra = law_parameters(self.mat)
+        # per velocity component, for the integrator's SIMD loops (from the public arrays, so
+        # whoever changes inv_m or inv_I is heard)
+        inv_m3 = np.repeat(self.inv_m, 3)
+        inv_I3 = np.repeat(self.inv_I, 3)
         while left > 0:
             done, status, k = run_steps(
-                self.s, self.u, self.w, self.r, self._inv_m3, self._inv_I3, self.H, self.L,
+                self.s, self.u, self.w, self.r, inv_m3, inv_I3, self.H, self.L,
                 self.clock, p.pi, p.pj, p.shift, p.hist, p.count, p.s_ref, p.H_ref_inv,
                 self.skin, self.rmax, law, extra, self.damping, ctrl, left, int(sample_every),
                 samples, self.force, self.torque, self.sums, self.parallel, p.start,

@@ -6,8 +6,10 @@ fluctuation about the cell's affine field; the affine part is carried by the red
 acts on each component of the force and torque (YADE's NewtonIntegrator ``cundallDamp2nd``):
 ``F_k <- F_k (1 - lambda sign(F_k (v_k + F_k dt / 2m)))``.
 
-The same pass measures each particle's fluctuation displacement since the last neighbour-list
-build, ``|H_new (s - s_ref)|``, and returns the largest (squared) for the Verlet criterion.
+The velocity updates are SIMD loops over the flattened arrays (the inverse masses given per
+component); the position update, a scalar loop, also measures each particle's fluctuation
+displacement since the last neighbour-list build, ``|H_new (s - s_ref)|``, and returns the
+largest (squared) for the Verlet criterion.
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ from .cell import inverse3, perpendicular_widths
 HISTORY = 10  # per-pair history: shear force (3), rolling moment (3), twisting moment, normal (3)
 H_FS, H_MR, H_MT, H_N = 0, 3, 6, 7
 
-PAIR_BLOCK = 256  # pairs per block of the contact loops (fixed: the block sums do not depend on threads)
+PAIR_BLOCK = 256  # pairs per block of the contact loops' gather, law and scatter (one buffer)
 # the threaded contact loop cuts the particles into fixed chunks of about this many (at most MAX_CHUNKS)
 PARTICLES_PER_CHUNK = 512
 MAX_CHUNKS = 256
@@ -329,7 +329,7 @@ class PairList:
         cap = self.capacity
         self.foreign = np.zeros((cap, 6))
         self.foreign_j = np.zeros(cap, dtype=np.int64)
-        self.chunk_sums = np.zeros((MAX_CHUNKS, 14))
+        self.chunk_sums = np.zeros((MAX_CHUNKS, 14))  # contact.N_BLOCK_SUMS per chunk
 
 
 def overlapping_particles(s: np.ndarray, r: np.ndarray, H: np.ndarray) -> np.ndarray:
