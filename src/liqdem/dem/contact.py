@@ -346,11 +346,6 @@ def _at(row, q):
     return row * BUFFER_STRIDE + q
 
 
-def block_buffer() -> tuple:
-    """(buffer, pair index) of one block: the scratch the contact loop's passes share."""
-    return np.empty(N_BUFFER_ROWS * BUFFER_STRIDE), np.empty(PAIR_BLOCK, dtype=np.uint64)
-
-
 @jit(inline="always")
 def _gather(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
     """The gather step on pairs p0 <= p < p1 (at most PAIR_BLOCK): the branch vector from the cell ``g``
@@ -505,6 +500,16 @@ def _store_history(nc, buf, idx, hist):
             hist[p, c] = buf[_at(B_H + c, q)]
 
 
+@jit(inline="always")
+def _block(p0, p1, s, u, w, r, pi, pj, shift, hist, g, law, extra, dt, buf, idx):
+    """Pairs p0 <= p < p1: gather, law, histories stored; returns the number of touching pairs,
+    whose forces and torques the buffer then holds (the caller adds them to the particles)."""
+    nc = _gather(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx)
+    _law(nc, buf, law, extra, dt)
+    _store_history(nc, buf, idx, hist)
+    return nc
+
+
 @jit
 def contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force, torque, sums):
     """Forces and torques of every pair of the list; stress and servo stiffness sums.
@@ -530,14 +535,14 @@ def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, 
         for k in range(3):
             force[i, k] = 0.0
             torque[i, k] = 0.0
+    # a fresh array, not a view of sums: the compiler then knows the forces' stores miss it
     acc = np.zeros((1, N_BLOCK_SUMS))
     g = _geometry_tuple(H, L)
     buf = np.empty(N_BUFFER_ROWS * BUFFER_STRIDE)
     idx = np.empty(PAIR_BLOCK, dtype=np.uint64)
     for p0 in range(0, npairs, PAIR_BLOCK):
-        nc = _gather(p0, min(npairs, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, buf, idx)
-        _law(nc, buf, law, extra, dt)
-        _store_history(nc, buf, idx, hist)
+        nc = _block(p0, min(npairs, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, law, extra,
+                    dt, buf, idx)
         for q in range(nc):
             _add_contact_sums(acc, 0, buf, q)
             p = idx[q]
@@ -617,9 +622,8 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
         last = start[hi]
         nf = first
         for p0 in range(first, last, PAIR_BLOCK):
-            nc = _gather(p0, min(last, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, buf, idx)
-            _law(nc, buf, law, extra, dt)
-            _store_history(nc, buf, idx, hist)
+            nc = _block(p0, min(last, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, law, extra,
+                        dt, buf, idx)
             for q in range(nc):
                 _add_contact_sums(chunk_sums, c, buf, q)
                 p = idx[q]
