@@ -6,7 +6,8 @@ import numba
 import numpy as np
 import pytest
 
-from liqdem.dem import System, material_vector, strain_control
+from liqdem.dem import System, contact, material_vector, strain_control
+from liqdem.dem.neighbours import PAIR_BLOCK
 
 # 400 particles: one chunk of the threaded contact loop; 1600: three (contributions to other
 # chunks' particles go through the grouped list of foreign contributions)
@@ -53,3 +54,52 @@ def test_parallel_kernels_match_the_serial_ones(n):
     assert ms["contacts"] == mp["contacts"]
     np.testing.assert_allclose(mp["stress"], ms["stress"], rtol=1e-6, atol=1e-6 * abs(ms["stress"]).max())
     np.testing.assert_allclose(par.s, serial.s, rtol=0, atol=1e-9)
+
+
+@numba.njit
+def _gather_both(s, u, w, r, pi, pj, shift, hist_one, hist_two, npairs, g):
+    """Both gathers of the contact loops over every block: (number of touching pairs, number of
+    blocks whose touching pairs, indices or buffered inputs differ)."""
+    buf_one = np.zeros(contact.N_BUFFER_ROWS * contact.BUFFER_STRIDE)
+    buf_two = np.zeros(contact.N_BUFFER_ROWS * contact.BUFFER_STRIDE)
+    idx_one = np.zeros(PAIR_BLOCK, dtype=np.uint64)
+    idx_two = np.zeros(PAIR_BLOCK, dtype=np.uint64)
+    apart = np.zeros(PAIR_BLOCK, dtype=np.uint64)
+    touching = 0
+    differ = 0
+    for p0 in range(0, npairs, PAIR_BLOCK):
+        p1 = min(npairs, p0 + PAIR_BLOCK)
+        n1 = contact._gather_one_pass(p0, p1, s, u, w, r, pi, pj, shift, hist_one, g, buf_one, idx_one)
+        n2 = contact._gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist_two, g, buf_two, idx_two,
+                                      apart)
+        touching += n1
+        same = n1 == n2
+        for q in range(min(n1, n2)):
+            same = same and idx_one[q] == idx_two[q]
+            for row in range(contact.B_KN):  # the law's inputs
+                same = same and buf_one[contact._at(row, q)] == buf_two[contact._at(row, q)]
+        if not same:
+            differ += 1
+    return touching, differ
+
+
+def test_the_two_gathers_agree_bit_for_bit():
+    """The contact loops gather in one pass below TWO_PASS_GATHER particles and in two from there
+    on: the same contacts, inputs and lost histories, bit for bit."""
+    sysm = _packing(False, 800)
+    sysm.run(200, strain_control(rate=(1e-3, -2e-3, 1e-3)))
+    p = sysm.pairs
+    hist = p.hist[: p.count]
+    had = np.any(hist[:, 7:10] != 0.0, axis=1)
+    assert had.sum() > 100
+    # dilate the cell by 1 %: some contacts open (and lose their histories), most stay closed
+    H = sysm.H * 1.01
+    g = np.concatenate([H.ravel(), sysm.L.ravel()])
+    one, two = p.hist.copy(), p.hist.copy()
+    touching, differ = _gather_both(sysm.s, sysm.u, sysm.w, sysm.r, p.pi, p.pj, p.shift, one, two,
+                                    p.count, tuple(g))
+    assert differ == 0
+    assert 0 < touching < had.sum()
+    lost = had & ~np.any(one[: p.count, 7:10] != 0.0, axis=1)
+    assert lost.sum() > 10
+    assert np.array_equal(one, two)

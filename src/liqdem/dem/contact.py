@@ -338,6 +338,9 @@ N_BUFFER_ROWS = B_KN + 1
 # all fall in the same few cache sets (a stride of a power of two bytes thrashes the L1 cache)
 BUFFER_STRIDE = PAIR_BLOCK + 8
 N_BLOCK_SUMS = 14  # stress (9), affine axial stiffness (3), contacts, sum of contact forces
+# from this many particles on, the contact loops gather in two passes (:func:`_gather_two_pass`);
+# measured here (1 MiB of L2 cache per core), the two gathers cost about the same at 6000
+TWO_PASS_GATHER = 6000
 
 
 @jit(inline="always")
@@ -347,10 +350,13 @@ def _at(row, q):
 
 
 @jit(inline="always")
-def _gather(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
+def _gather_one_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
     """The gather step on pairs p0 <= p < p1 (at most PAIR_BLOCK): the branch vector from the cell ``g``
     (H and L, row-major); each touching pair's inputs go to the next buffer column, its index to
     ``idx``; a pair that is not touching loses its history. Returns the number of touching pairs.
+
+    One pass, a branch on whether the pair touches: the faster gather while the particles' arrays
+    fit the L2 cache (see :func:`_gather_two_pass`).
     """
     nc = 0
     for p in range(_index(p0), _index(p1)):  # unsigned indices: no negative-index wraparound
@@ -385,6 +391,64 @@ def _gather(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
         for c in range(HISTORY):
             buf[_at(B_H + c, nc)] = hist[p, c]
         nc += 1
+    return nc
+
+
+@jit(inline="always")
+def _gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx, apart):
+    """:func:`_gather_one_pass` in two passes, with the same results bit for bit (``apart``: scratch
+    for the indices of the pairs that do not touch).
+
+    The first pass tests every pair and lists the touching ones without a branch (each pair is
+    written to the next buffer column, and the column advances only if it touches); the second
+    loads the listed contacts' velocities and histories. Whether a pair touches is not
+    predictable, and in one pass each mispredicted branch holds back the loads of the contacts
+    after it: once the particles no longer fit the L2 cache, their latencies add up, and the one
+    pass costs about twice as much per pair at 30 000 particles as at 3000. The two passes cost
+    about the same per pair at both sizes, but they store more: about 10 % more per step at 3000.
+    """
+    nc = _index(0)
+    na = _index(0)
+    for p in range(_index(p0), _index(p1)):  # unsigned indices: no negative-index wraparound
+        i = _index(pi[p])
+        j = _index(pj[p])
+        a0 = s[j, 0] + shift[p, 0] - s[i, 0]
+        a1 = s[j, 1] + shift[p, 1] - s[i, 1]
+        a2 = s[j, 2] + shift[p, 2] - s[i, 2]
+        d0 = g[0] * a0 + g[1] * a1 + g[2] * a2
+        d1 = g[3] * a0 + g[4] * a1 + g[5] * a2
+        d2 = g[6] * a0 + g[7] * a1 + g[8] * a2
+        rsum = r[i] + r[j]
+        touching = d0 * d0 + d1 * d1 + d2 * d2 < rsum * rsum
+        idx[nc] = p
+        buf[_at(B_D, nc)] = d0
+        buf[_at(B_D + 1, nc)] = d1
+        buf[_at(B_D + 2, nc)] = d2
+        apart[na] = p
+        nc += _index(touching)
+        na += _index(not touching)
+    for m in range(na):
+        p = apart[m]
+        if hist[p, H_N] != 0.0 or hist[p, H_N + 1] != 0.0 or hist[p, H_N + 2] != 0.0:
+            for c in range(HISTORY):
+                hist[p, c] = 0.0
+    for q in range(nc):
+        p = idx[q]
+        i = _index(pi[p])
+        j = _index(pj[p])
+        d0 = buf[_at(B_D, q)]
+        d1 = buf[_at(B_D + 1, q)]
+        d2 = buf[_at(B_D + 2, q)]
+        buf[_at(B_DV, q)] = u[j, 0] - u[i, 0] + g[9] * d0 + g[10] * d1 + g[11] * d2
+        buf[_at(B_DV + 1, q)] = u[j, 1] - u[i, 1] + g[12] * d0 + g[13] * d1 + g[14] * d2
+        buf[_at(B_DV + 2, q)] = u[j, 2] - u[i, 2] + g[15] * d0 + g[16] * d1 + g[17] * d2
+        for k in range(3):
+            buf[_at(B_WI + k, q)] = w[i, k]
+            buf[_at(B_WJ + k, q)] = w[j, k]
+        buf[_at(B_RI, q)] = r[i]
+        buf[_at(B_RJ, q)] = r[j]
+        for c in range(HISTORY):
+            buf[_at(B_H + c, q)] = hist[p, c]
     return nc
 
 
@@ -501,10 +565,14 @@ def _store_history(nc, buf, idx, hist):
 
 
 @jit(inline="always")
-def _block(p0, p1, s, u, w, r, pi, pj, shift, hist, g, law, extra, dt, buf, idx):
+def _block(p0, p1, s, u, w, r, pi, pj, shift, hist, g, law, extra, dt, buf, idx, apart):
     """Pairs p0 <= p < p1: gather, law, histories stored; returns the number of touching pairs,
-    whose forces and torques the buffer then holds (the caller adds them to the particles)."""
-    nc = _gather(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx)
+    whose forces and torques the buffer then holds (the caller adds them to the particles). The
+    gather is the two-pass one from TWO_PASS_GATHER particles on (``apart``: its scratch)."""
+    if s.shape[0] >= TWO_PASS_GATHER:
+        nc = _gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx, apart)
+    else:
+        nc = _gather_one_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx)
     _law(nc, buf, law, extra, dt)
     _store_history(nc, buf, idx, hist)
     return nc
@@ -540,9 +608,10 @@ def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, 
     g = _geometry_tuple(H, L)
     buf = np.empty(N_BUFFER_ROWS * BUFFER_STRIDE)
     idx = np.empty(PAIR_BLOCK, dtype=np.uint64)
+    apart = np.empty(PAIR_BLOCK, dtype=np.uint64)
     for p0 in range(0, npairs, PAIR_BLOCK):
         nc = _block(p0, min(npairs, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, law, extra,
-                    dt, buf, idx)
+                    dt, buf, idx, apart)
         for q in range(nc):
             _add_contact_sums(acc, 0, buf, q)
             p = idx[q]
@@ -618,12 +687,13 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
             chunk_sums[c, k] = 0.0
         buf = np.empty(N_BUFFER_ROWS * BUFFER_STRIDE)
         idx = np.empty(PAIR_BLOCK, dtype=np.uint64)
+        apart = np.empty(PAIR_BLOCK, dtype=np.uint64)
         first = start[lo]
         last = start[hi]
         nf = first
         for p0 in range(first, last, PAIR_BLOCK):
             nc = _block(p0, min(last, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, law, extra,
-                        dt, buf, idx)
+                        dt, buf, idx, apart)
             for q in range(nc):
                 _add_contact_sums(chunk_sums, c, buf, q)
                 p = idx[q]
