@@ -104,17 +104,22 @@ def startup_times() -> tuple[float, float]:
     return cold, warm
 
 
-def yade_speed(path: Path, steps: int) -> float | None:
-    """Particle-steps per second of YADE on the same specimen and loading (one thread)."""
+def yade_speed(path: Path, steps: int, repeat: int) -> float | None:
+    """Particle-steps per second of YADE on the same specimen and loading (one thread), the best
+    of ``repeat`` runs, as for liqdem."""
     script = HERE / "yade_crosscheck.py"
-    with tempfile.TemporaryDirectory() as out:
-        res = subprocess.run([sys.executable, str(script), str(path), "--strain", "0.22",
-                              "--steps", str(steps), "-o", out], capture_output=True, text=True)
-        if res.returncode != 0:
-            print(f"# yade run failed: {res.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
-            return None
-        y = json.loads((Path(out) / "yade_speed" / "yade_summary.json").read_text())
-        return y["particles"] * y["steps"] / y["wall_s"]
+    best = None
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory() as out:
+            res = subprocess.run([sys.executable, str(script), str(path), "--strain", "0.22",
+                                  "--steps", str(steps), "-o", out], capture_output=True, text=True)
+            if res.returncode != 0:
+                print(f"# yade run failed: {res.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
+                return None
+            y = json.loads((Path(out) / "yade_speed" / "yade_summary.json").read_text())
+        speed = y["particles"] * y["steps"] / y["wall_s"]
+        best = speed if best is None else max(best, speed)
+    return best
 
 
 def main():
@@ -124,7 +129,7 @@ def main():
                     help="steps per measurement (default: 3e7 particle-steps / N, at least 1000)")
     ap.add_argument("--yade", action="store_true", help="also run YADE for the same steps")
     ap.add_argument("--yade-steps", type=int, default=None, help="steps of the YADE runs")
-    ap.add_argument("--repeat", type=int, default=3, help="best of this many timings per case")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many timings per case (YADE too)")
     ap.add_argument("--specimens", nargs="+", type=Path, default=None,
                     help="prepared specimen run directories to use instead of --sizes")
     args = ap.parse_args()
@@ -144,7 +149,7 @@ def main():
             row.setdefault("pairs", r["pairs"])
             row.setdefault("contacts", r["contacts"])
         if args.yade:
-            row["yade"] = yade_speed(path, args.yade_steps or max(200, steps // 10))
+            row["yade"] = yade_speed(path, args.yade_steps or max(200, steps // 10), args.repeat)
         rows.append(row)
         print(json.dumps(row), flush=True)
 

@@ -6,7 +6,7 @@ import numba
 import numpy as np
 import pytest
 
-from liqdem.dem import System, contact, material_vector, strain_control
+from liqdem.dem import System, contact, engine, material_vector, strain_control
 from liqdem.dem.neighbours import PAIR_BLOCK
 
 # 400 particles: one chunk of the threaded contact loop; 1600: three (contributions to other
@@ -103,3 +103,30 @@ def test_the_two_gathers_agree_bit_for_bit():
     lost = had & ~np.any(one[: p.count, 7:10] != 0.0, axis=1)
     assert lost.sum() > 10
     assert np.array_equal(one, two)
+
+
+@pytest.mark.parametrize("parallel", [False, True], ids=["serial", "threaded"])
+def test_the_working_list_changes_nothing(parallel, monkeypatch):
+    """The contact loops take the pairs closer than NEAR_GAP x skin (selected again whenever one
+    left out could have closed the gap): bit for bit the run that takes the whole list."""
+    settled = _packing(parallel, 400)
+    settled.run(1500, strain_control(rate=(0.0, 0.0, 0.0)))  # the gas's overlaps push apart
+    state = settled.snapshot()
+
+    def run(near_gap):
+        monkeypatch.setattr(engine, "NEAR_GAP", near_gap)
+        sysm = _packing(parallel, 400)
+        sysm.restore(state)
+        builds, selections = sysm.pairs.builds, sysm.pairs.selections
+        sysm.run(1500, strain_control(rate=(1e-3, -2e-3, 1e-3)))
+        return sysm, sysm.pairs.builds - builds, sysm.pairs.selections - selections
+
+    near_gap = engine.NEAR_GAP
+    whole, whole_builds, whole_selections = run(100.0)  # every pair of the list
+    near, near_builds, near_selections = run(near_gap)
+    assert whole_selections == whole_builds + 1
+    assert near_builds == whole_builds
+    assert near_selections > near_builds + 1  # the working list was selected again
+    for name in ("s", "u", "w", "force", "torque", "sums"):
+        assert np.array_equal(getattr(near, name), getattr(whole, name)), name
+    assert np.array_equal(near.pairs.hist[: near.pairs.count], whole.pairs.hist[: whole.pairs.count])

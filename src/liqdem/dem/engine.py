@@ -4,8 +4,10 @@ Stage order of a step (fixed, in :func:`run_steps`): contact loop (forces, torqu
 stiffness) -> cell controller (velocity gradient from the stress or the strain schedule, or the
 volume a compressible pore fluid allows) ->
 leapfrog (damping, velocities, reduced positions) -> cell update ``H <- exp(L dt) H`` -> Verlet
-validity check. A chunk returns early when the neighbour list must be rebuilt or the state is
-no longer finite; :class:`System` rebuilds and continues.
+validity checks. A chunk returns early when the neighbour list must be rebuilt, the working list
+(the pairs the contact loops take, see :mod:`liqdem.dem.neighbours`) selected again, or the state
+is no longer finite; :class:`System` rebuilds or selects and continues, and writes the working
+list's histories back into the pair list when :meth:`System.run` returns.
 """
 
 from __future__ import annotations
@@ -25,8 +27,8 @@ from .contact import (
     contact_loop_parallel,
     law_parameters,
 )
-from .integrate import leapfrog, leapfrog_parallel, mean_resultant
-from .neighbours import PairList, list_is_valid
+from .integrate import leapfrog_parallel, leapfrog_two_references, mean_resultant
+from .neighbours import PairList, list_is_valid, sublist_is_valid
 
 # controller vector layout: per axis a mode (strain rate, stress target or pore-fluid volume);
 # rates are compression-positive, rate_k(t) = RATE_k + AMP_k cos(OMEGA (t - T0)); stresses in Pa.
@@ -48,7 +50,9 @@ SAMPLE_FIELDS = (
 N_SAMPLE = len(SAMPLE_FIELDS)
 N_SUMS = 14
 
-STATUS_DONE, STATUS_REBUILD, STATUS_DIVERGED, STATUS_SAMPLES_FULL = 0, 1, 2, 3
+STATUS_DONE, STATUS_REBUILD, STATUS_DIVERGED, STATUS_SAMPLES_FULL, STATUS_RESELECT = 0, 1, 2, 3, 4
+# the working list of a run: the pairs of the list closer than this fraction of the skin
+NEAR_GAP = 0.2
 
 
 def strain_control(rate=(0.0, 0.0, 0.0), amplitude=(0.0, 0.0, 0.0), omega=0.0, t0=0.0):
@@ -143,7 +147,8 @@ def _control(L, ctrl, sums, vol, t, dt):
 @jit
 def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs,
               s_ref, H_ref_inv, skin, rmax, law, extra, damping, ctrl, nsteps, sample_every,
-              samples, force, torque, sums, parallel, start, foreign, foreign_j, chunk_sums):
+              samples, force, torque, sums, parallel, start, foreign, foreign_j, chunk_sums,
+              s_near, H_near_inv, gap, reach_out):
     """Run up to ``nsteps`` steps; return (steps done, status, samples written).
 
     ``law, extra`` are the contact law's parameter tuples (:func:`liqdem.dem.contact.law_parameters`):
@@ -192,14 +197,17 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs
         Hinv = inverse3(H)
         advance_cell(H, L, dt)
         if parallel:
-            disp2 = leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, H, dt,
-                                      damping, s_ref)
+            disp2, near2 = leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, H, dt,
+                                             damping, s_ref, s_near)
         else:
-            disp2 = leapfrog(s, u, w, force, torque, inv_m, inv_I, Hinv, H, dt, damping, s_ref)
+            disp2, near2 = leapfrog_two_references(s, u, w, force, torque, inv_m, inv_I, Hinv, H, dt,
+                                                   damping, s_ref, s_near)
         clock[0] = t + dt
         clock[2] += 1.0
         if not list_is_valid(disp2, H, H_ref_inv, skin, rmax):
             return step + 1, STATUS_REBUILD, nsamp
+        if not sublist_is_valid(near2, H, H_near_inv, gap, reach_out):
+            return step + 1, STATUS_RESELECT, nsamp
     return nsteps, STATUS_DONE, nsamp
 
 
@@ -279,21 +287,35 @@ class System:
         # whoever changes inv_m or inv_I is heard)
         inv_m3 = np.repeat(self.inv_m, 3)
         inv_I3 = np.repeat(self.inv_I, 3)
-        while left > 0:
-            done, status, k = run_steps(
-                self.s, self.u, self.w, self.r, inv_m3, inv_I3, self.H, self.L,
-                self.clock, p.pi, p.pj, p.shift, p.hist, p.count, p.s_ref, p.H_ref_inv,
-                self.skin, self.rmax, law, extra, self.damping, ctrl, left, int(sample_every),
-                samples, self.force, self.torque, self.sums, self.parallel, p.start,
-                p.foreign, p.foreign_j, p.chunk_sums,
-            )
-            if k:
-                out.append(samples[:k].copy())
-            left -= done
-            if status == STATUS_DIVERGED:
-                raise SimulationDiverged(f"state not finite at step {self.steps}")
-            if status == STATUS_REBUILD:
-                p.rebuild(self.s, self.r, self.H, self.skin)
+        gap = NEAR_GAP * self.skin
+        if left > 0:
+            p.select(self.s, self.r, self.H, gap)
+        try:
+            while left > 0:
+                # the contact loops take the working list (the pairs closer than gap, in the
+                # list's order: the same contacts, summed in the same order, as the whole list)
+                done, status, k = run_steps(
+                    self.s, self.u, self.w, self.r, inv_m3, inv_I3, self.H, self.L,
+                    self.clock, p.npi, p.npj, p.nshift, p.nhist, p.ncount, p.s_ref, p.H_ref_inv,
+                    self.skin, self.rmax, law, extra, self.damping, ctrl, left, int(sample_every),
+                    samples, self.force, self.torque, self.sums, self.parallel, p.nstart,
+                    p.foreign, p.foreign_j, p.chunk_sums, p.s_near, p.H_near_inv, gap, p.reach_out,
+                )
+                if k:
+                    out.append(samples[:k].copy())
+                left -= done
+                if status == STATUS_DIVERGED:
+                    raise SimulationDiverged(f"state not finite at step {self.steps}")
+                if status == STATUS_REBUILD:
+                    p.write_back()
+                    p.rebuild(self.s, self.r, self.H, self.skin)
+                    p.select(self.s, self.r, self.H, gap)
+                elif status == STATUS_RESELECT:
+                    p.write_back()
+                    p.select(self.s, self.r, self.H, gap)
+        finally:
+            p.write_back()
+            p.ncount = 0  # written back: the list is current, the working list empty
         return np.concatenate(out) if out else np.zeros((0, N_SAMPLE))
 
     def measure(self) -> dict:

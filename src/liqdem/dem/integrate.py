@@ -8,8 +8,9 @@ acts on each component of the force and torque (YADE's NewtonIntegrator ``cundal
 
 The velocity updates are SIMD loops over the flattened arrays (the inverse masses given per
 component); the position update, a scalar loop, also measures each particle's fluctuation
-displacement since the last neighbour-list build, ``|H_new (s - s_ref)|``, and returns the
-largest (squared) for the Verlet criterion.
+displacement since the last neighbour-list build, ``|H_new (s - s_ref)|``, and since the last
+selection of the working list, ``|H_new (s - s_near)|``, and returns the largest of each
+(squared) for the Verlet criteria.
 """
 
 from __future__ import annotations
@@ -53,9 +54,9 @@ def per_component(inv_m, n):
 
 
 @jit(inline="always")
-def _drift(s, u, Hinv, Hn, dt, s_ref, i0, i1):
+def _drift(s, u, Hinv, Hn, dt, s_ref, s_near, i0, i1):
     """s <- s + H_old^-1 u dt for particles i0 <= i < i1; return the largest squared fluctuation
-    displacement |H_new (s - s_ref)|^2 among them."""
+    displacements |H_new (s - s_ref)|^2 and |H_new (s - s_near)|^2 among them."""
     a00, a01, a02 = dt * Hinv[0, 0], dt * Hinv[0, 1], dt * Hinv[0, 2]
     a10, a11, a12 = dt * Hinv[1, 0], dt * Hinv[1, 1], dt * Hinv[1, 2]
     a20, a21, a22 = dt * Hinv[2, 0], dt * Hinv[2, 1], dt * Hinv[2, 2]
@@ -63,6 +64,7 @@ def _drift(s, u, Hinv, Hn, dt, s_ref, i0, i1):
     h10, h11, h12 = Hn[1, 0], Hn[1, 1], Hn[1, 2]
     h20, h21, h22 = Hn[2, 0], Hn[2, 1], Hn[2, 2]
     dmax = 0.0
+    dnear = 0.0
     for i in range(_index(i0), _index(i1)):
         u0, u1, u2 = u[i, 0], u[i, 1], u[i, 2]
         s0 = s[i, 0] + (a00 * u0 + a01 * u1 + a02 * u2)
@@ -78,7 +80,14 @@ def _drift(s, u, Hinv, Hn, dt, s_ref, i0, i1):
         dy = h10 * b0 + h11 * b1 + h12 * b2
         dz = h20 * b0 + h21 * b1 + h22 * b2
         dmax = max(dmax, dx * dx + dy * dy + dz * dz)
-    return dmax
+        b0 = s0 - s_near[i, 0]
+        b1 = s1 - s_near[i, 1]
+        b2 = s2 - s_near[i, 2]
+        dx = h00 * b0 + h01 * b1 + h02 * b2
+        dy = h10 * b0 + h11 * b1 + h12 * b2
+        dz = h20 * b0 + h21 * b1 + h22 * b2
+        dnear = max(dnear, dx * dx + dy * dy + dz * dz)
+    return dmax, dnear
 
 
 @jit
@@ -86,18 +95,27 @@ def leapfrog(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref)
     """Advance velocities and reduced positions by one step; return the largest squared
     fluctuation displacement since the reference positions ``s_ref``. ``inv_m``, ``inv_I``: per
     particle (n), or per component (3 n, see :func:`per_component`: what the engine passes)."""
+    return leapfrog_two_references(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref,
+                                   s_ref)[0]
+
+
+@jit
+def leapfrog_two_references(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref, s_near):
+    """:func:`leapfrog`, returning the largest squared fluctuation displacements since two
+    references: ``s_ref`` (the pair list's build) and ``s_near`` (the working list's selection)."""
     n = s.shape[0]
     _kick(u, force, per_component(inv_m, n), dt, damping, 0, n)
     _kick(w, torque, per_component(inv_I, n), dt, damping, 0, n)
-    return _drift(s, u, Hinv, Hn, dt, s_ref, 0, n)
+    return _drift(s, u, Hinv, Hn, dt, s_ref, s_near, 0, n)
 
 
 @jit(parallel=True)
-def leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref):
-    """:func:`leapfrog` on all threads (each particle is independent: same results)."""
+def leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref, s_near):
+    """:func:`leapfrog_two_references` on all threads (each particle is independent: same results)."""
     n = s.shape[0]
     nblocks = (n + BLOCK - 1) // BLOCK
     block_max = np.zeros(nblocks)
+    block_near = np.zeros(nblocks)
     inv_m3 = per_component(inv_m, n)
     inv_I3 = per_component(inv_I, n)
     for b in numba.prange(nblocks):
@@ -105,8 +123,12 @@ def leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, dampin
         i1 = min(n, i0 + BLOCK)
         _kick(u, force, inv_m3, dt, damping, i0, i1)
         _kick(w, torque, inv_I3, dt, damping, i0, i1)
-        block_max[b] = _drift(s, u, Hinv, Hn, dt, s_ref, i0, i1)
-    return block_max.max() if nblocks > 0 else 0.0
+        dm, dn = _drift(s, u, Hinv, Hn, dt, s_ref, s_near, i0, i1)
+        block_max[b] = dm
+        block_near[b] = dn
+    if nblocks == 0:
+        return 0.0, 0.0
+    return block_max.max(), block_near.max()
 
 
 @jit
