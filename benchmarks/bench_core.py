@@ -6,7 +6,8 @@
 For each N a 100 kPa, e = 0.608 specimen of the paper's sand is prepared once (kept in the
 liqdem specimen cache, $LIQDEM_CACHE or ~/.cache/liqdem) and the cyclic loading of the paper
 (0.22 %, 0.0083 Hz, constant volume) is run for ``--steps`` steps in a fresh process per
-configuration: the serial kernels, and the threaded ones with 1 and 2 threads. Printed: the
+configuration: the serial kernels, and the threaded ones with 1 and 2 threads, in ``--repeat``
+rounds in which every case (YADE too) is timed once, the best of each kept. Printed: the
 particle-steps per second, the cost per particle-step relative to N = 3000, the speed-up of 2
 threads, the peak memory of the process, and (``--yade``) the same steps in YADE 2023.02a on one
 thread through ``yade_crosscheck.py --steps`` with the ratio. Also the compile time (empty numba
@@ -129,7 +130,8 @@ def main():
                     help="steps per measurement (default: 3e7 particle-steps / N, at least 1000)")
     ap.add_argument("--yade", action="store_true", help="also run YADE for the same steps")
     ap.add_argument("--yade-steps", type=int, default=None, help="steps of the YADE runs")
-    ap.add_argument("--repeat", type=int, default=3, help="best of this many timings per case (YADE too)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="rounds: each case (YADE too) timed once per round, the best kept")
     ap.add_argument("--specimens", nargs="+", type=Path, default=None,
                     help="prepared specimen run directories to use instead of --sizes")
     args = ap.parse_args()
@@ -142,14 +144,20 @@ def main():
         n = int(pd.read_csv(path / "particles.csv").shape[0])
         steps = args.steps or max(1000, int(3e7 / n))
         row = {"N": n}
-        for mode, threads in (("serial", 1), ("parallel", 1), ("parallel", 2)):
-            r = child(path, steps, mode, threads, args.repeat)
-            row[f"{mode}{threads}"] = r["n"] * r["steps"] / r["wall_s"]
-            row.setdefault("peak_MiB", r["peak_MiB"])
-            row.setdefault("pairs", r["pairs"])
-            row.setdefault("contacts", r["contacts"])
-        if args.yade:
-            row["yade"] = yade_speed(path, args.yade_steps or max(200, steps // 10), args.repeat)
+        # the cases take turns, one timing each per round, so that a slow spell of the machine
+        # falls on all of them (this matters more than the number of timings)
+        for _ in range(args.repeat):
+            for mode, threads in (("serial", 1), ("parallel", 1), ("parallel", 2)):
+                r = child(path, steps, mode, threads, 1)
+                key = f"{mode}{threads}"
+                row[key] = max(row.get(key, 0.0), r["n"] * r["steps"] / r["wall_s"])
+                row["peak_MiB"] = max(row.get("peak_MiB", 0.0), r["peak_MiB"])
+                row.setdefault("pairs", r["pairs"])
+                row.setdefault("contacts", r["contacts"])
+            if args.yade:
+                y = yade_speed(path, args.yade_steps or max(200, steps // 10), 1)
+                if y is not None:
+                    row["yade"] = max(row.get("yade", 0.0), y)
         rows.append(row)
         print(json.dumps(row), flush=True)
 
