@@ -105,22 +105,17 @@ def startup_times() -> tuple[float, float]:
     return cold, warm
 
 
-def yade_speed(path: Path, steps: int, repeat: int) -> float | None:
-    """Particle-steps per second of YADE on the same specimen and loading (one thread), the best
-    of ``repeat`` runs, as for liqdem."""
+def yade_speed(path: Path, steps: int) -> float | None:
+    """Particle-steps per second of YADE on the same specimen and loading (one thread)."""
     script = HERE / "yade_crosscheck.py"
-    best = None
-    for _ in range(repeat):
-        with tempfile.TemporaryDirectory() as out:
-            res = subprocess.run([sys.executable, str(script), str(path), "--strain", "0.22",
-                                  "--steps", str(steps), "-o", out], capture_output=True, text=True)
-            if res.returncode != 0:
-                print(f"# yade run failed: {res.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
-                return None
-            y = json.loads((Path(out) / "yade_speed" / "yade_summary.json").read_text())
-        speed = y["particles"] * y["steps"] / y["wall_s"]
-        best = speed if best is None else max(best, speed)
-    return best
+    with tempfile.TemporaryDirectory() as out:
+        res = subprocess.run([sys.executable, str(script), str(path), "--strain", "0.22",
+                              "--steps", str(steps), "-o", out], capture_output=True, text=True)
+        if res.returncode != 0:
+            print(f"# yade run failed: {res.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
+            return None
+        y = json.loads((Path(out) / "yade_speed" / "yade_summary.json").read_text())
+    return y["particles"] * y["steps"] / y["wall_s"]
 
 
 def main():
@@ -155,7 +150,7 @@ def main():
                 row.setdefault("pairs", r["pairs"])
                 row.setdefault("contacts", r["contacts"])
             if args.yade:
-                y = yade_speed(path, args.yade_steps or max(200, steps // 10), 1)
+                y = yade_speed(path, args.yade_steps or max(200, steps // 10))
                 if y is not None:
                     row["yade"] = max(row.get("yade", 0.0), y)
         rows.append(row)

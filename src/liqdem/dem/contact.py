@@ -350,6 +350,42 @@ def _at(row, q):
 
 
 @jit(inline="always")
+def _branch(p, s, pi, pj, shift, g):
+    """(i, j, d) of pair ``p`` as unsigned indices and the branch vector, from the cell ``g``
+    (:func:`liqdem.dem.neighbours.branch_vector` with H in a tuple)."""
+    i = _index(pi[p])
+    j = _index(pj[p])
+    a0 = s[j, 0] + shift[p, 0] - s[i, 0]
+    a1 = s[j, 1] + shift[p, 1] - s[i, 1]
+    a2 = s[j, 2] + shift[p, 2] - s[i, 2]
+    return (i, j, g[0] * a0 + g[1] * a1 + g[2] * a2, g[3] * a0 + g[4] * a1 + g[5] * a2,
+            g[6] * a0 + g[7] * a1 + g[8] * a2)
+
+
+@jit(inline="always")
+def _lose_history(p, hist):
+    """Pair ``p`` is apart: its history, if it has one, goes."""
+    if hist[p, H_N] != 0.0 or hist[p, H_N + 1] != 0.0 or hist[p, H_N + 2] != 0.0:
+        for c in range(HISTORY):
+            hist[p, c] = 0.0
+
+
+@jit(inline="always")
+def _load_contact(q, p, i, j, d0, d1, d2, u, w, r, hist, g, buf):
+    """The inputs of contact ``p`` (particles i, j, branch vector d) besides d into buffer column q."""
+    buf[_at(B_DV, q)] = u[j, 0] - u[i, 0] + g[9] * d0 + g[10] * d1 + g[11] * d2
+    buf[_at(B_DV + 1, q)] = u[j, 1] - u[i, 1] + g[12] * d0 + g[13] * d1 + g[14] * d2
+    buf[_at(B_DV + 2, q)] = u[j, 2] - u[i, 2] + g[15] * d0 + g[16] * d1 + g[17] * d2
+    for k in range(3):
+        buf[_at(B_WI + k, q)] = w[i, k]
+        buf[_at(B_WJ + k, q)] = w[j, k]
+    buf[_at(B_RI, q)] = r[i]
+    buf[_at(B_RJ, q)] = r[j]
+    for c in range(HISTORY):
+        buf[_at(B_H + c, q)] = hist[p, c]
+
+
+@jit(inline="always")
 def _gather_one_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
     """The gather step on pairs p0 <= p < p1 (at most PAIR_BLOCK): the branch vector from the cell ``g``
     (H and L, row-major); each touching pair's inputs go to the next buffer column, its index to
@@ -360,36 +396,16 @@ def _gather_one_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
     """
     nc = 0
     for p in range(_index(p0), _index(p1)):  # unsigned indices: no negative-index wraparound
-        i = _index(pi[p])
-        j = _index(pj[p])
-        a0 = s[j, 0] + shift[p, 0] - s[i, 0]
-        a1 = s[j, 1] + shift[p, 1] - s[i, 1]
-        a2 = s[j, 2] + shift[p, 2] - s[i, 2]
-        d0 = g[0] * a0 + g[1] * a1 + g[2] * a2
-        d1 = g[3] * a0 + g[4] * a1 + g[5] * a2
-        d2 = g[6] * a0 + g[7] * a1 + g[8] * a2
-        ri = r[i]
-        rj = r[j]
-        rsum = ri + rj
+        i, j, d0, d1, d2 = _branch(p, s, pi, pj, shift, g)
+        rsum = r[i] + r[j]
         if d0 * d0 + d1 * d1 + d2 * d2 >= rsum * rsum:
-            if hist[p, H_N] != 0.0 or hist[p, H_N + 1] != 0.0 or hist[p, H_N + 2] != 0.0:
-                for c in range(HISTORY):
-                    hist[p, c] = 0.0
+            _lose_history(p, hist)
             continue
         idx[nc] = p
         buf[_at(B_D, nc)] = d0
         buf[_at(B_D + 1, nc)] = d1
         buf[_at(B_D + 2, nc)] = d2
-        buf[_at(B_DV, nc)] = u[j, 0] - u[i, 0] + g[9] * d0 + g[10] * d1 + g[11] * d2
-        buf[_at(B_DV + 1, nc)] = u[j, 1] - u[i, 1] + g[12] * d0 + g[13] * d1 + g[14] * d2
-        buf[_at(B_DV + 2, nc)] = u[j, 2] - u[i, 2] + g[15] * d0 + g[16] * d1 + g[17] * d2
-        for k in range(3):
-            buf[_at(B_WI + k, nc)] = w[i, k]
-            buf[_at(B_WJ + k, nc)] = w[j, k]
-        buf[_at(B_RI, nc)] = ri
-        buf[_at(B_RJ, nc)] = rj
-        for c in range(HISTORY):
-            buf[_at(B_H + c, nc)] = hist[p, c]
+        _load_contact(nc, p, i, j, d0, d1, d2, u, w, r, hist, g, buf)
         nc += 1
     return nc
 
@@ -410,14 +426,7 @@ def _gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx, apart
     nc = _index(0)
     na = _index(0)
     for p in range(_index(p0), _index(p1)):  # unsigned indices: no negative-index wraparound
-        i = _index(pi[p])
-        j = _index(pj[p])
-        a0 = s[j, 0] + shift[p, 0] - s[i, 0]
-        a1 = s[j, 1] + shift[p, 1] - s[i, 1]
-        a2 = s[j, 2] + shift[p, 2] - s[i, 2]
-        d0 = g[0] * a0 + g[1] * a1 + g[2] * a2
-        d1 = g[3] * a0 + g[4] * a1 + g[5] * a2
-        d2 = g[6] * a0 + g[7] * a1 + g[8] * a2
+        i, j, d0, d1, d2 = _branch(p, s, pi, pj, shift, g)
         rsum = r[i] + r[j]
         touching = d0 * d0 + d1 * d1 + d2 * d2 < rsum * rsum
         idx[nc] = p
@@ -428,27 +437,11 @@ def _gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx, apart
         nc += _index(touching)
         na += _index(not touching)
     for m in range(na):
-        p = apart[m]
-        if hist[p, H_N] != 0.0 or hist[p, H_N + 1] != 0.0 or hist[p, H_N + 2] != 0.0:
-            for c in range(HISTORY):
-                hist[p, c] = 0.0
+        _lose_history(apart[m], hist)
     for q in range(nc):
         p = idx[q]
-        i = _index(pi[p])
-        j = _index(pj[p])
-        d0 = buf[_at(B_D, q)]
-        d1 = buf[_at(B_D + 1, q)]
-        d2 = buf[_at(B_D + 2, q)]
-        buf[_at(B_DV, q)] = u[j, 0] - u[i, 0] + g[9] * d0 + g[10] * d1 + g[11] * d2
-        buf[_at(B_DV + 1, q)] = u[j, 1] - u[i, 1] + g[12] * d0 + g[13] * d1 + g[14] * d2
-        buf[_at(B_DV + 2, q)] = u[j, 2] - u[i, 2] + g[15] * d0 + g[16] * d1 + g[17] * d2
-        for k in range(3):
-            buf[_at(B_WI + k, q)] = w[i, k]
-            buf[_at(B_WJ + k, q)] = w[j, k]
-        buf[_at(B_RI, q)] = r[i]
-        buf[_at(B_RJ, q)] = r[j]
-        for c in range(HISTORY):
-            buf[_at(B_H + c, q)] = hist[p, c]
+        _load_contact(q, p, _index(pi[p]), _index(pj[p]), buf[_at(B_D, q)], buf[_at(B_D + 1, q)],
+                      buf[_at(B_D + 2, q)], u, w, r, hist, g, buf)
     return nc
 
 

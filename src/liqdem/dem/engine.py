@@ -306,12 +306,10 @@ class System:
                 left -= done
                 if status == STATUS_DIVERGED:
                     raise SimulationDiverged(f"state not finite at step {self.steps}")
-                if status == STATUS_REBUILD:
+                if status in (STATUS_REBUILD, STATUS_RESELECT):
                     p.write_back()
-                    p.rebuild(self.s, self.r, self.H, self.skin)
-                    p.select(self.s, self.r, self.H, gap)
-                elif status == STATUS_RESELECT:
-                    p.write_back()
+                    if status == STATUS_REBUILD:
+                        p.rebuild(self.s, self.r, self.H, self.skin)
                     p.select(self.s, self.r, self.H, gap)
         finally:
             p.write_back()

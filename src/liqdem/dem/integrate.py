@@ -54,15 +54,25 @@ def per_component(inv_m, n):
 
 
 @jit(inline="always")
+def _displacement2(s0, s1, s2, ref, i, h):
+    """|H (s - ref_i)|^2 of the new reduced position (s0, s1, s2), H row-major in ``h``."""
+    b0 = s0 - ref[i, 0]
+    b1 = s1 - ref[i, 1]
+    b2 = s2 - ref[i, 2]
+    dx = h[0] * b0 + h[1] * b1 + h[2] * b2
+    dy = h[3] * b0 + h[4] * b1 + h[5] * b2
+    dz = h[6] * b0 + h[7] * b1 + h[8] * b2
+    return dx * dx + dy * dy + dz * dz
+
+
+@jit(inline="always")
 def _drift(s, u, Hinv, Hn, dt, s_ref, s_near, i0, i1):
     """s <- s + H_old^-1 u dt for particles i0 <= i < i1; return the largest squared fluctuation
     displacements |H_new (s - s_ref)|^2 and |H_new (s - s_near)|^2 among them."""
     a00, a01, a02 = dt * Hinv[0, 0], dt * Hinv[0, 1], dt * Hinv[0, 2]
     a10, a11, a12 = dt * Hinv[1, 0], dt * Hinv[1, 1], dt * Hinv[1, 2]
     a20, a21, a22 = dt * Hinv[2, 0], dt * Hinv[2, 1], dt * Hinv[2, 2]
-    h00, h01, h02 = Hn[0, 0], Hn[0, 1], Hn[0, 2]
-    h10, h11, h12 = Hn[1, 0], Hn[1, 1], Hn[1, 2]
-    h20, h21, h22 = Hn[2, 0], Hn[2, 1], Hn[2, 2]
+    hn = (Hn[0, 0], Hn[0, 1], Hn[0, 2], Hn[1, 0], Hn[1, 1], Hn[1, 2], Hn[2, 0], Hn[2, 1], Hn[2, 2])
     dmax = 0.0
     dnear = 0.0
     for i in range(_index(i0), _index(i1)):
@@ -73,20 +83,8 @@ def _drift(s, u, Hinv, Hn, dt, s_ref, s_near, i0, i1):
         s[i, 0] = s0
         s[i, 1] = s1
         s[i, 2] = s2
-        b0 = s0 - s_ref[i, 0]
-        b1 = s1 - s_ref[i, 1]
-        b2 = s2 - s_ref[i, 2]
-        dx = h00 * b0 + h01 * b1 + h02 * b2
-        dy = h10 * b0 + h11 * b1 + h12 * b2
-        dz = h20 * b0 + h21 * b1 + h22 * b2
-        dmax = max(dmax, dx * dx + dy * dy + dz * dz)
-        b0 = s0 - s_near[i, 0]
-        b1 = s1 - s_near[i, 1]
-        b2 = s2 - s_near[i, 2]
-        dx = h00 * b0 + h01 * b1 + h02 * b2
-        dy = h10 * b0 + h11 * b1 + h12 * b2
-        dz = h20 * b0 + h21 * b1 + h22 * b2
-        dnear = max(dnear, dx * dx + dy * dy + dz * dz)
+        dmax = max(dmax, _displacement2(s0, s1, s2, s_ref, i, hn))
+        dnear = max(dnear, _displacement2(s0, s1, s2, s_near, i, hn))
     return dmax, dnear
 
 

@@ -221,17 +221,10 @@ def select_near(s, r, H, pi, pj, shift, hist, count, gap, near, npi, npj, nshift
     reach_out = 0.0
     i_prev = -1
     for p in range(count):
-        i = pi[p]
-        j = pj[p]
+        i, j, d0, d1, d2 = branch_vector(p, s, H, pi, pj, shift)
         while i_prev < i:
             i_prev += 1
             nstart[i_prev] = m
-        a0 = s[j, 0] + shift[p, 0] - s[i, 0]
-        a1 = s[j, 1] + shift[p, 1] - s[i, 1]
-        a2 = s[j, 2] + shift[p, 2] - s[i, 2]
-        d0 = H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2
-        d1 = H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2
-        d2 = H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2
         dist2 = d0 * d0 + d1 * d1 + d2 * d2
         reach = r[i] + r[j] + gap
         if dist2 < reach * reach:
@@ -285,15 +278,7 @@ def list_is_valid(max_disp2, H, H_ref_inv, skin, rmax):
 
     ``max_disp2`` is the largest squared fluctuation displacement since the build.
     """
-    F = H @ H_ref_inv
-    eps = 0.0
-    for a in range(3):
-        for b in range(3):
-            v = F[a, b] - (1.0 if a == b else 0.0)
-            eps += v * v
-    eps = math.sqrt(eps)
-    budget = skin - eps * (2.0 * rmax + skin)
-    return budget > 0.0 and 4.0 * max_disp2 < budget * budget
+    return sublist_is_valid(max_disp2, H, H_ref_inv, skin, 2.0 * rmax + skin)
 
 
 @jit
@@ -367,7 +352,6 @@ class PairList:
         self.reach_out = 0.0
         self.s_near = np.zeros((n_particles, 3))
         self.H_near_inv = np.eye(3)
-        self.gap = 0.0
         self.selections = 0
 
     def _allocate(self, cap):
@@ -419,7 +403,6 @@ class PairList:
                                                   self.nstart)
         self.s_near[:] = s
         self.H_near_inv = inverse3(H)
-        self.gap = gap
         self.selections += 1
 
     def _allocate_near(self, cap):
