@@ -3,6 +3,7 @@
 No file I/O, configuration parsing or printing happens here; the protocols drive it.
 """
 
+from ._jit import guard_cache
 from .contact import material_vector
 from .engine import (
     SAMPLE_FIELDS,
@@ -15,7 +16,11 @@ from .engine import (
     stress_control,
     void_ratio,
 )
+from .engine import run_steps as _run_steps
 from .fabric import contact_fabric, fabric_record
+
+# before any kernel is loaded from the cache: drop kernels built from other sources (see _jit)
+guard_cache(_run_steps)
 
 __all__ = [
     "SAMPLE_FIELDS",
