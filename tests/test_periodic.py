@@ -146,6 +146,46 @@ def test_build_pairs_matches_brute_force(name):
             assert all(int(pl.pi[k]) == i for k in rows)
 
 
+# A wide grading: a few grains of 2.5-4 R among grains of 0.5-1 R. The search then splits the
+# particles: small ones in bins of their own size, the large ones from themselves over more bins.
+WIDE_CELLS = {
+    "cube": (600, np.eye(3) * 30.0 * R),
+    "sheared": (500, 34.0 * R * np.array([[1.0, 0.6, 0.2], [0.0, 1.0, -0.4], [0.1, 0.0, 1.0]])),
+    "thin_z": (400, np.diag([40.0, 40.0, 9.0]) * R),  # the large grains' reach spans the cell in z
+}
+
+
+def _wide_packing(rng, n):
+    r = rng.uniform(0.5, 1.0, n) * R
+    big = rng.random(n) < 0.05
+    r[big] = rng.uniform(2.5, 4.0, big.sum()) * R
+    return rng.random((n, 3)), r
+
+
+@pytest.mark.parametrize("name", list(WIDE_CELLS))
+def test_build_pairs_with_a_wide_grading_matches_brute_force(name):
+    from liqdem.dem.cell import perpendicular_widths
+    from liqdem.dem.neighbours import _split_radius
+
+    n, H = WIDE_CELLS[name]
+    rng = np.random.default_rng(100 + list(WIDE_CELLS).index(name))
+    for _ in range(3):
+        s, r = _wide_packing(rng, n)
+        assert _split_radius(r, r.max(), perpendicular_widths(H), SKIN) < r.max()  # split
+        pl = PairList(n)
+        pl.rebuild(s, r, H, SKIN)
+        got = pair_set(pl.pi, pl.pj, pl.shift, pl.count)
+        assert len(got) == pl.count  # no duplicates
+        want = brute_set(s, r, H, SKIN)
+        assert sum(1 for p in want if max(r[p[0]], r[p[1]]) > 2 * R) > 50  # large grains' pairs
+        assert got == want, f"missing {sorted(want - got)[:5]}, extra {sorted(got - want)[:5]}"
+        for i in range(n):
+            rows = range(pl.start[i], pl.start[i + 1])
+            block = [(int(pl.pj[k]), *map(int, pl.shift[k])) for k in rows]
+            assert block == sorted(block)
+            assert all(int(pl.pi[k]) == i for k in rows)
+
+
 def test_bin_layout_of_the_cases():
     """The cases above do exercise one, two and three bins along an axis."""
     from liqdem.dem.cell import perpendicular_widths

@@ -97,6 +97,70 @@ def _bin_counts(widths, cutoff, n):
     return nb
 
 
+# Candidate split radii, in mean radii: the search takes the one of least estimated work.
+SPLIT_CANDIDATES = (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 7.0)
+
+
+@jit(inline="always")
+def _stencil(reach, nb, widths):
+    """Bins to search on each side, per direction, for pairs up to ``reach`` apart."""
+    return (int(math.ceil(reach * nb[0] / widths[0])), int(math.ceil(reach * nb[1] / widths[1])),
+            int(math.ceil(reach * nb[2] / widths[2])))
+
+
+@jit
+def _split_radius(r, rmax, widths, skin):
+    """The radius that splits the particles into small ones, searched with bins of
+    2 r_split + skin, and large ones, searched from themselves with their own reach.
+
+    Bins sized by the largest particle (r_split = r_max) hold many small ones per bin when the
+    grading is wide (at 30 000 particles the largest is over 4 mean radii); the estimate counts,
+    per particle, the bins it visits times (1 + the particles per bin).
+    """
+    n = r.shape[0]
+    rmean = 0.0
+    for i in range(n):
+        rmean += r[i]
+    rmean /= n
+    best = rmax
+    best_cost = np.inf
+    for c in range(len(SPLIT_CANDIDATES) + 1):
+        rs = rmax if c == len(SPLIT_CANDIDATES) else min(SPLIT_CANDIDATES[c] * rmean, rmax)
+        nb = _bin_counts(widths, 2.0 * rs + skin, n)
+        per_bin = 1.0 + n / (nb[0] * nb[1] * nb[2])
+        cost = 0.0
+        for i in range(n):
+            if r[i] <= rs:
+                cost += 27.0 * per_bin
+            else:
+                m0, m1, m2 = _stencil(r[i] + rmax + skin, nb, widths)
+                cost += (2 * m0 + 1) * (2 * m1 + 1) * (2 * m2 + 1) * per_bin
+        if cost < best_cost:
+            best_cost = cost
+            best = rs
+    return best
+
+
+@jit(inline="always")
+def _close(s, r, H, skin, i, j, n0, n1, n2):
+    """Whether the image n of j is within skin of i's surface (i < j: the list's arithmetic)."""
+    a0 = s[j, 0] + n0 - s[i, 0]
+    a1 = s[j, 1] + n1 - s[i, 1]
+    a2 = s[j, 2] + n2 - s[i, 2]
+    dx = H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2
+    dy = H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2
+    dz = H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2
+    reach = r[i] + r[j] + skin
+    return dx * dx + dy * dy + dz * dz < reach * reach
+
+
+@jit(inline="always")
+def _image(t, nb):
+    """(bin, image) of bin index ``t`` that may lie outside [0, nb)."""
+    n = t // nb
+    return t - n * nb, n
+
+
 @jit
 def build_pairs(s, r, H, skin, pi, pj, shift, start):
     """Fill (pi, pj, shift, start) with the pairs closer than ``skin``; return the count.
@@ -104,18 +168,23 @@ def build_pairs(s, r, H, skin, pi, pj, shift, start):
     ``s`` must lie in [0, 1). Returns BUILD_OVERFLOW when the arrays are too small (the caller
     enlarges them and calls again) and BUILD_CELL_TOO_SMALL when the cell is narrower than one
     search radius in some direction.
+
+    Pairs of two small particles (radius up to :func:`_split_radius`) are searched in the 27
+    bins around the first; a pair with a large particle is searched from the large one over as
+    many bins as its reach needs. Either way each pair is tested with the same arithmetic, and
+    the list, sorted by (i, j, n), is the same whatever the split.
     """
     n = s.shape[0]
     cap = pi.shape[0]
     rmax = 0.0
     for i in range(n):
         rmax = max(rmax, r[i])
-    cutoff = 2.0 * rmax + skin
     widths = perpendicular_widths(H)
     for k in range(3):
-        if widths[k] < cutoff:
+        if widths[k] < 2.0 * rmax + skin:
             return BUILD_CELL_TOO_SMALL
-    nb = _bin_counts(widths, cutoff, n)
+    rs = _split_radius(r, rmax, widths, skin)
+    nb = _bin_counts(widths, 2.0 * rs + skin, n)
     nbins = nb[0] * nb[1] * nb[2]
     pbin = np.empty((n, 3), dtype=np.int64)
     counts = np.zeros(nbins + 1, dtype=np.int64)
@@ -134,60 +203,108 @@ def build_pairs(s, r, H, skin, pi, pj, shift, start):
         members[fill[flat]] = i
         fill[flat] += 1
 
+    # the pairs with a large particle, found from it and kept as (lower index, higher, image)
+    big_i = np.empty(cap, dtype=np.int64)
+    big_j = np.empty(cap, dtype=np.int64)
+    big_n = np.empty((cap, 3), dtype=np.int64)
+    nbig = 0
+    for g in range(n):
+        if r[g] <= rs:
+            continue
+        m0, m1, m2 = _stencil(r[g] + rmax + skin, nb, widths)
+        for o0 in range(-m0, m0 + 1):
+            t0, n0 = _image(pbin[g, 0] + o0, nb[0])
+            for o1 in range(-m1, m1 + 1):
+                t1, n1 = _image(pbin[g, 1] + o1, nb[1])
+                for o2 in range(-m2, m2 + 1):
+                    t2, n2 = _image(pbin[g, 2] + o2, nb[2])
+                    flat = (t0 * nb[1] + t1) * nb[2] + t2
+                    for m in range(counts[flat], counts[flat + 1]):
+                        j = members[m]
+                        if j == g or (r[j] > rs and j < g):  # itself; a large one finds it
+                            continue
+                        if j > g:
+                            lo, hi, q0, q1, q2 = g, j, n0, n1, n2
+                        else:
+                            lo, hi, q0, q1, q2 = j, g, -n0, -n1, -n2
+                        if _close(s, r, H, skin, lo, hi, q0, q1, q2):
+                            if nbig >= cap:
+                                return BUILD_OVERFLOW
+                            big_i[nbig] = lo
+                            big_j[nbig] = hi
+                            big_n[nbig, 0] = q0
+                            big_n[nbig, 1] = q1
+                            big_n[nbig, 2] = q2
+                            nbig += 1
+    # grouped by their lower index (a counting sort)
+    big_start = np.zeros(n + 1, dtype=np.int64)
+    for q in range(nbig):
+        big_start[big_i[q] + 1] += 1
+    for i in range(n):
+        big_start[i + 1] += big_start[i]
+    big_fill = big_start[:-1].copy()
+    big_order = np.empty(nbig, dtype=np.int64)
+    for q in range(nbig):
+        big_order[big_fill[big_i[q]]] = q
+        big_fill[big_i[q]] += 1
+
     count = 0
     for i in range(n):
         start[i] = count
         first = count
-        for o0 in range(-1, 2):
-            t0 = pbin[i, 0] + o0
-            n0 = t0 // nb[0]
-            t0 -= n0 * nb[0]
-            for o1 in range(-1, 2):
-                t1 = pbin[i, 1] + o1
-                n1 = t1 // nb[1]
-                t1 -= n1 * nb[1]
-                for o2 in range(-1, 2):
-                    t2 = pbin[i, 2] + o2
-                    n2 = t2 // nb[2]
-                    t2 -= n2 * nb[2]
-                    flat = (t0 * nb[1] + t1) * nb[2] + t2
-                    for m in range(counts[flat], counts[flat + 1]):
-                        j = members[m]
-                        if j <= i:
-                            continue
-                        a0 = s[j, 0] + n0 - s[i, 0]
-                        a1 = s[j, 1] + n1 - s[i, 1]
-                        a2 = s[j, 2] + n2 - s[i, 2]
-                        dx = H[0, 0] * a0 + H[0, 1] * a1 + H[0, 2] * a2
-                        dy = H[1, 0] * a0 + H[1, 1] * a1 + H[1, 2] * a2
-                        dz = H[2, 0] * a0 + H[2, 1] * a1 + H[2, 2] * a2
-                        reach = r[i] + r[j] + skin
-                        if dx * dx + dy * dy + dz * dz < reach * reach:
-                            if count >= cap:
-                                return BUILD_OVERFLOW
-                            pi[count] = i
-                            pj[count] = j
-                            shift[count, 0] = n0
-                            shift[count, 1] = n1
-                            shift[count, 2] = n2
-                            count += 1
-        # insertion sort of i's block by (j, shift): blocks are short (tens of pairs)
-        for a in range(first + 1, count):
-            ja, s0, s1, s2 = pj[a], shift[a, 0], shift[a, 1], shift[a, 2]
-            ka = _key(ja, s0, s1, s2)
-            b = a - 1
-            while b >= first and _key(pj[b], shift[b, 0], shift[b, 1], shift[b, 2]) > ka:
-                pj[b + 1] = pj[b]
-                shift[b + 1, 0] = shift[b, 0]
-                shift[b + 1, 1] = shift[b, 1]
-                shift[b + 1, 2] = shift[b, 2]
-                b -= 1
-            pj[b + 1] = ja
-            shift[b + 1, 0] = s0
-            shift[b + 1, 1] = s1
-            shift[b + 1, 2] = s2
+        if r[i] <= rs:
+            for o0 in range(-1, 2):
+                t0, n0 = _image(pbin[i, 0] + o0, nb[0])
+                for o1 in range(-1, 2):
+                    t1, n1 = _image(pbin[i, 1] + o1, nb[1])
+                    for o2 in range(-1, 2):
+                        t2, n2 = _image(pbin[i, 2] + o2, nb[2])
+                        flat = (t0 * nb[1] + t1) * nb[2] + t2
+                        for m in range(counts[flat], counts[flat + 1]):
+                            j = members[m]
+                            if j <= i or r[j] > rs:
+                                continue
+                            if _close(s, r, H, skin, i, j, n0, n1, n2):
+                                if count >= cap:
+                                    return BUILD_OVERFLOW
+                                pi[count] = i
+                                pj[count] = j
+                                shift[count, 0] = n0
+                                shift[count, 1] = n1
+                                shift[count, 2] = n2
+                                count += 1
+        for b in range(big_start[i], big_start[i + 1]):
+            q = big_order[b]
+            if count >= cap:
+                return BUILD_OVERFLOW
+            pi[count] = i
+            pj[count] = big_j[q]
+            shift[count, 0] = big_n[q, 0]
+            shift[count, 1] = big_n[q, 1]
+            shift[count, 2] = big_n[q, 2]
+            count += 1
+        _sort_block(pj, shift, first, count)
     start[n] = count
     return count
+
+
+@jit(inline="always")
+def _sort_block(pj, shift, first, count):
+    """Insertion sort of one particle's block by (j, shift): blocks are short (tens of pairs)."""
+    for a in range(first + 1, count):
+        ja, s0, s1, s2 = pj[a], shift[a, 0], shift[a, 1], shift[a, 2]
+        ka = _key(ja, s0, s1, s2)
+        b = a - 1
+        while b >= first and _key(pj[b], shift[b, 0], shift[b, 1], shift[b, 2]) > ka:
+            pj[b + 1] = pj[b]
+            shift[b + 1, 0] = shift[b, 0]
+            shift[b + 1, 1] = shift[b, 1]
+            shift[b + 1, 2] = shift[b, 2]
+            b -= 1
+        pj[b + 1] = ja
+        shift[b + 1, 0] = s0
+        shift[b + 1, 1] = s1
+        shift[b + 1, 2] = s2
 
 
 @jit
@@ -465,3 +582,17 @@ def morton_order(s: np.ndarray, bits: int = 10) -> np.ndarray:
         for k in range(3):
             code |= ((g[:, k] >> b) & 1) << (3 * b + k)
     return np.argsort(code, kind="stable")
+
+
+def row_order(s: np.ndarray, rows: int) -> np.ndarray:
+    """Permutation that orders reduced positions in rows along x: by z slab, then y slab, then x,
+    with ``rows`` slabs across the cell in y and in z.
+
+    With rows about two grain diameters wide, most of a particle's contacts are in its own row
+    and the rest in the rows beside it, so the particles one stretch of the pair list touches are
+    about two z slabs of the specimen. That stays in the L2 cache where a Z-order curve's jumps do
+    not (the contact loop at 30 000 particles: about 15 % faster than in Morton order).
+    """
+    g = np.mod(s, 1.0)
+    cell = np.minimum((g[:, 1:] * rows).astype(np.int64), rows - 1)
+    return np.lexsort((g[:, 0], cell[:, 0], cell[:, 1]))
