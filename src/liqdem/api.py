@@ -60,14 +60,20 @@ def cache_dir() -> Path:
     return Path(root)
 
 
+# The preparation's own version, in the specimen cache's key: raised whenever the same
+# configuration comes to make another specimen (2: from 6000 particles on, rows in memory).
+PREPARATION_SCHEME = 2
+
+
 def specimen_key(cfg: Config) -> str:
-    """A hash of everything that decides a specimen (sample, material, numerics)."""
+    """A hash of everything that decides a specimen (sample, material, numerics, the code)."""
     import hashlib
     import json
 
     d = cfg.to_dict()
     key = {k: d[k] for k in ("sample", "material", "numerics")}
     key["liqdem"] = __version__
+    key["preparation"] = PREPARATION_SCHEME
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -590,8 +590,8 @@ def row_order(s: np.ndarray, rows: int) -> np.ndarray:
 
     With rows about two grain diameters wide, most of a particle's contacts are in its own row
     and the rest in the rows beside it, so the particles one stretch of the pair list touches are
-    about two z slabs of the specimen. That stays in the L2 cache where a Z-order curve's jumps do
-    not (the contact loop at 30 000 particles: about 15 % faster than in Morton order).
+    about two z slabs of the specimen, a narrower range than a Z-order curve's (at 30 000
+    particles, as prepared: 90 % of the pairs have |j - i| < 1830 in rows, < 4300 in Morton order).
     """
     g = np.mod(s, 1.0)
     cell = np.minimum((g[:, 1:] * rows).astype(np.int64), rows - 1)

@@ -26,7 +26,7 @@ import numpy as np
 from ..config import Config, ConfigError
 from ..dem import System, fabric_record, material_vector, stress_control
 from ..dem.engine import C_MAXRATE, C_TARGET
-from ..dem.neighbours import morton_order, random_gas
+from ..dem.neighbours import morton_order, random_gas, row_order
 from ..psd import Grading, ottawa_f65, read_grading, specimen_statistics
 
 Progress = Callable[[str, dict], None]
@@ -178,6 +178,23 @@ def draw_specimen(cfg: Config) -> tuple[np.ndarray, np.random.Generator]:
     return diameters, rng
 
 
+# From this many particles on they are stored in rows (row_order) rather than along a Z-order
+# curve: there their arrays outgrow the L2 cache (as for the contact loop's two-pass gather).
+# Measured on the same 30 000-particle state in both orders: rows 3-15 % faster per step (this
+# machine's noise is of that size); at 3000 and 10 000 particles the same speed. Below it the
+# Morton order stays, and with it the specimens, and the results, it made.
+ROW_ORDER_FROM = 6000
+
+
+def memory_order(s: np.ndarray, diameters: np.ndarray, void_ratio: float) -> np.ndarray:
+    """The order of the particles in memory, taken in the gas: the compression is affine, so
+    neighbours in the specimen are neighbours in the gas's reduced coordinates."""
+    if s.shape[0] < ROW_ORDER_FROM:
+        return morton_order(s)
+    side = ((1.0 + void_ratio) * float(np.sum(np.pi / 6.0 * diameters**3))) ** (1.0 / 3.0)
+    return row_order(s, max(1, round(side / (2.0 * float(np.mean(diameters))))))
+
+
 def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
     """Make the specimen that ``cfg.sample`` describes; raises PreparationError if impossible."""
     sc = cfg.sample
@@ -188,7 +205,7 @@ def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
     side = sc.gas_cell_mm * 1e-3
     H = np.eye(3) * side
     s = random_gas(radii, H, rng)
-    order = morton_order(s)  # spatial order in memory, kept by the affine compression
+    order = memory_order(s, diameters, sc.void_ratio)
     s, radii, diameters = s[order], radii[order], diameters[order]
     system = build_system(cfg, radii, H, s, friction_deg=sc.compaction_friction_deg)
     d50 = specimen_statistics(diameters)["D50_mm"] * 1e-3
