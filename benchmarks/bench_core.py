@@ -7,11 +7,12 @@ For each N a 100 kPa, e = 0.608 specimen of the paper's sand is prepared once (k
 liqdem specimen cache, $LIQDEM_CACHE or ~/.cache/liqdem) and the cyclic loading of the paper
 (0.22 %, 0.0083 Hz, constant volume) is run for ``--steps`` steps in a fresh process per
 configuration: the serial kernels, and the threaded ones with 1 and 2 threads, in ``--repeat``
-rounds in which every case (YADE too) is timed once, the best of each kept. Printed: the
+rounds in which every size and case (YADE too) is timed once, the best of each kept. Printed: the
 particle-steps per second, the cost per particle-step relative to N = 3000, the speed-up of 2
-threads, the peak memory of the process, and (``--yade``) the same steps in YADE 2023.02a on one
-thread through ``yade_crosscheck.py --steps`` with the ratio. Also the compile time (empty numba
-cache) and the first-call latency of a second process (warm cache).
+threads, the time of one neighbour-list build, the peak memory of the process, and
+(``--yade``) the same steps in YADE 2023.02a on one thread through ``yade_crosscheck.py --steps``
+with the ratio. Also the compile time (empty numba cache) and the first-call latency of a second
+process (warm cache).
 
 Run it on an otherwise idle machine: the figures are wall-clock times.
 """
@@ -50,7 +51,12 @@ CHILD = textwrap.dedent("""
         t = time.perf_counter()
         system.run(steps, ctrl)
         wall = min(wall, time.perf_counter() - t)
-    print(json.dumps({"n": system.n, "steps": steps, "wall_s": wall,
+    build = float("inf")                      # one neighbour-list build, best of 3
+    for _ in range(3):
+        t = time.perf_counter()
+        system.pairs.rebuild(system.s, system.r, system.H, system.skin)
+        build = min(build, time.perf_counter() - t)
+    print(json.dumps({"n": system.n, "steps": steps, "wall_s": wall, "build_ms": 1e3 * build,
                       "pairs": system.pairs.count, "contacts": system.measure()["contacts"],
                       "rebuilds": system.pairs.builds,
                       "peak_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -133,33 +139,34 @@ def main():
 
     cold, warm = startup_times()
     print(f"compile (empty numba cache): {cold:.1f} s; second process, warm cache: {warm:.2f} s")
-    rows = []
     paths = args.specimens or [specimen(n) for n in args.sizes]
-    for path in paths:
-        n = int(pd.read_csv(path / "particles.csv").shape[0])
-        steps = args.steps or max(1000, int(3e7 / n))
-        row = {"N": n}
-        # the cases take turns, one timing each per round, so that a slow spell of the machine
-        # falls on all of them (this matters more than the number of timings)
-        for _ in range(args.repeat):
+    sizes = [int(pd.read_csv(path / "particles.csv").shape[0]) for path in paths]
+    rows = [{"N": n} for n in sizes]
+    # the cases take turns, every size and kernel (YADE too) timed once per round, so that a slow
+    # spell of the machine falls on all of them (this matters more than the number of timings)
+    for k in range(args.repeat):
+        for path, n, row in zip(paths, sizes, rows, strict=True):
+            steps = args.steps or max(1000, int(3e7 / n))
             for mode, threads in (("serial", 1), ("parallel", 1), ("parallel", 2)):
                 r = child(path, steps, mode, threads, 1)
                 key = f"{mode}{threads}"
                 row[key] = max(row.get(key, 0.0), r["n"] * r["steps"] / r["wall_s"])
                 row["peak_MiB"] = max(row.get("peak_MiB", 0.0), r["peak_MiB"])
+                row["build_ms"] = min(row.get("build_ms", float("inf")), r["build_ms"])
                 row.setdefault("pairs", r["pairs"])
                 row.setdefault("contacts", r["contacts"])
             if args.yade:
                 y = yade_speed(path, args.yade_steps or max(200, steps // 10))
                 if y is not None:
                     row["yade"] = max(row.get("yade", 0.0), y)
-        rows.append(row)
+            print(f"# round {k + 1}: {json.dumps(row)}", file=sys.stderr, flush=True)
+    for row in rows:
         print(json.dumps(row), flush=True)
 
     ref = next((r for r in rows if r["N"] == 3000), rows[0])
     print()
     print(f"{'N':>7} {'pairs':>8} {'serial':>10} {'par 1':>10} {'par 2':>10} {'2 vs 1':>7} "
-          f"{'cost/3000':>9} {'MiB':>6} {'YADE':>10} {'ratio':>6}   (particle-steps/s)")
+          f"{'cost/3000':>9} {'build ms':>8} {'MiB':>6} {'YADE':>10} {'ratio':>6}   (particle-steps/s)")
     for r in rows:
         best1 = max(r["serial1"], r["parallel1"])
         cost = (ref["serial1"] / r["serial1"])
@@ -167,7 +174,7 @@ def main():
         ratio = f"{r['serial1'] / yade:6.1f}" if yade else "     -"
         yade_s = f"{yade:10.3g}" if yade else "         -"
         print(f"{r['N']:>7} {r['pairs']:>8} {r['serial1']:10.3g} {r['parallel1']:10.3g} "
-              f"{r['parallel2']:10.3g} {r['parallel2'] / best1:7.2f} {cost:9.2f} "
+              f"{r['parallel2']:10.3g} {r['parallel2'] / best1:7.2f} {cost:9.2f} {r['build_ms']:8.1f} "
               f"{r['peak_MiB']:6.0f} {yade_s} {ratio}")
 
 
