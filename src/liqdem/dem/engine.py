@@ -147,28 +147,31 @@ def _control(L, ctrl, sums, vol, t, dt):
 @jit
 def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs,
               s_ref, H_ref_inv, skin, rmax, law, extra, damping, ctrl, nsteps, sample_every,
-              samples, force, torque, sums, parallel, start, foreign, foreign_j, chunk_sums,
-              s_near, H_near_inv, gap, reach_out):
+              samples, force, torque, sums, chunks, s_near, H_near_inv, gap, reach_out):
     """Run up to ``nsteps`` steps; return (steps done, status, samples written).
 
     ``law, extra`` are the contact law's parameter tuples (:func:`liqdem.dem.contact.law_parameters`):
     the chunk is compiled for the one law they name.
 
     ``clock`` = [t, dt, step counter]; a sample row is written every ``sample_every`` steps of the
-    global counter (SAMPLE_FIELDS). ``parallel`` selects the threaded kernels, whose results do
-    not depend on the number of threads (they differ from the serial ones by rounding only).
+    global counter (SAMPLE_FIELDS). ``chunks`` is None for the serial kernels, else the threaded
+    kernels' arrays (start, foreign, foreign_j, chunk_sums); their results do not depend on the
+    number of threads (they differ from the serial ones by rounding only). Numba prunes the
+    branch on ``chunks is None`` when it compiles the chunk, so a serial run does not compile the
+    threaded kernels (about 40 % of the compile time).
     """
     dt = clock[1]
     nsamp = 0
     cap = samples.shape[0]
     for step in range(nsteps):
         t = clock[0]
-        if parallel:
-            contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt,
-                                  force, torque, sums, start, foreign, foreign_j, chunk_sums)
-        else:
+        if chunks is None:
             contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force,
                          torque, sums)
+        else:
+            start, foreign, foreign_j, chunk_sums = chunks
+            contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt,
+                                  force, torque, sums, start, foreign, foreign_j, chunk_sums)
         vol = det3(H)
         _control(L, ctrl, sums, vol, t, dt)
         if sample_every > 0 and int(clock[2]) % sample_every == 0:
@@ -196,12 +199,12 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs
                 return step, STATUS_DIVERGED, nsamp
         Hinv = inverse3(H)
         advance_cell(H, L, dt)
-        if parallel:
-            disp2, near2 = leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, H, dt,
-                                             damping, s_ref, s_near)
-        else:
+        if chunks is None:
             disp2, near2 = leapfrog_two_references(s, u, w, force, torque, inv_m, inv_I, Hinv, H, dt,
                                                    damping, s_ref, s_near)
+        else:
+            disp2, near2 = leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, H, dt,
+                                             damping, s_ref, s_near)
         clock[0] = t + dt
         clock[2] += 1.0
         if not list_is_valid(disp2, H, H_ref_inv, skin, rmax):
@@ -294,12 +297,13 @@ class System:
             while left > 0:
                 # the contact loops take the working list (the pairs closer than gap, in the
                 # list's order: the same contacts, summed in the same order, as the whole list)
+                chunks = (p.nstart, p.foreign, p.foreign_j, p.chunk_sums) if self.parallel else None
                 done, status, k = run_steps(
                     self.s, self.u, self.w, self.r, inv_m3, inv_I3, self.H, self.L,
                     self.clock, p.npi, p.npj, p.nshift, p.nhist, p.ncount, p.s_ref, p.H_ref_inv,
                     self.skin, self.rmax, law, extra, self.damping, ctrl, left, int(sample_every),
-                    samples, self.force, self.torque, self.sums, self.parallel, p.nstart,
-                    p.foreign, p.foreign_j, p.chunk_sums, p.s_near, p.H_near_inv, gap, p.reach_out,
+                    samples, self.force, self.torque, self.sums, chunks, p.s_near, p.H_near_inv,
+                    gap, p.reach_out,
                 )
                 if k:
                     out.append(samples[:k].copy())
