@@ -9,7 +9,7 @@ liqdem specimen cache, $LIQDEM_CACHE or ~/.cache/liqdem) and the cyclic loading 
 configuration: the serial kernels, and the threaded ones with 1 and 2 threads, in ``--repeat``
 rounds in which every size and case (YADE too) is timed once, the best of each kept. Printed: the
 particle-steps per second, the cost per particle-step relative to N = 3000, the speed-up of 2
-threads, the time of one neighbour-list build, the peak memory of the process, and
+threads, the time of one neighbour-list rebuild, the peak memory of the process, and
 (``--yade``) the same steps in YADE 2023.02a on one thread through ``yade_crosscheck.py --steps``
 with the ratio. Also the compile time (empty numba cache) and the first-call latency of a second
 process (warm cache).
@@ -51,14 +51,15 @@ CHILD = textwrap.dedent("""
         t = time.perf_counter()
         system.run(steps, ctrl)
         wall = min(wall, time.perf_counter() - t)
-    build = float("inf")                      # one neighbour-list build, best of 3
+    rebuilds = system.pairs.builds
+    build = float("inf")                      # one neighbour-list rebuild, best of 3
     for _ in range(3):
         t = time.perf_counter()
         system.pairs.rebuild(system.s, system.r, system.H, system.skin)
         build = min(build, time.perf_counter() - t)
     print(json.dumps({"n": system.n, "steps": steps, "wall_s": wall, "build_ms": 1e3 * build,
                       "pairs": system.pairs.count, "contacts": system.measure()["contacts"],
-                      "rebuilds": system.pairs.builds,
+                      "rebuilds": rebuilds,
                       "peak_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                       "threads": numba.get_num_threads()}))
 """)
@@ -166,7 +167,7 @@ def main():
     ref = next((r for r in rows if r["N"] == 3000), rows[0])
     print()
     print(f"{'N':>7} {'pairs':>8} {'serial':>10} {'par 1':>10} {'par 2':>10} {'2 vs 1':>7} "
-          f"{'cost/3000':>9} {'build ms':>8} {'MiB':>6} {'YADE':>10} {'ratio':>6}   (particle-steps/s)")
+          f"{'cost/3000':>9} {'rebuild ms':>10} {'MiB':>6} {'YADE':>10} {'ratio':>6}   (particle-steps/s)")
     for r in rows:
         best1 = max(r["serial1"], r["parallel1"])
         cost = (ref["serial1"] / r["serial1"])
@@ -174,7 +175,7 @@ def main():
         ratio = f"{r['serial1'] / yade:6.1f}" if yade else "     -"
         yade_s = f"{yade:10.3g}" if yade else "         -"
         print(f"{r['N']:>7} {r['pairs']:>8} {r['serial1']:10.3g} {r['parallel1']:10.3g} "
-              f"{r['parallel2']:10.3g} {r['parallel2'] / best1:7.2f} {cost:9.2f} {r['build_ms']:8.1f} "
+              f"{r['parallel2']:10.3g} {r['parallel2'] / best1:7.2f} {cost:9.2f} {r['build_ms']:10.1f} "
               f"{r['peak_MiB']:6.0f} {yade_s} {ratio}")
 
 

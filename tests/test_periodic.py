@@ -148,36 +148,45 @@ def test_build_pairs_matches_brute_force(name):
 
 # A wide grading: a few grains of 2.5-4 R among grains of 0.5-1 R. The search then splits the
 # particles: small ones in bins of their own size, the large ones from themselves over more bins.
-WIDE_CELLS = {
-    "cube": (600, np.eye(3) * 30.0 * R),
-    "sheared": (500, 34.0 * R * np.array([[1.0, 0.6, 0.2], [0.0, 1.0, -0.4], [0.1, 0.0, 1.0]])),
-    "thin_z": (400, np.diag([40.0, 40.0, 9.0]) * R),  # the large grains' reach spans the cell in z
+WIDE_CELLS = {  # (particles, cell, radii of the large grains / R)
+    "cube": (600, np.eye(3) * 30.0 * R, (2.5, 4.0)),
+    "sheared": (500, 34.0 * R * np.array([[1.0, 0.6, 0.2], [0.0, 1.0, -0.4], [0.1, 0.0, 1.0]]),
+                (2.5, 4.0)),
+    "thin_z": (400, np.diag([40.0, 40.0, 9.0]) * R, (2.5, 4.0)),  # large reach spans the cell in z
+    # two small bins along z, and the large grains' search wraps over them more than once
+    "two_small_bins_z": (300, np.diag([30.0, 30.0, 6.0]) * R, (1.6, 2.0)),
 }
 
 
-def _wide_packing(rng, n):
+def _wide_packing(rng, n, big_range):
     r = rng.uniform(0.5, 1.0, n) * R
     big = rng.random(n) < 0.05
-    r[big] = rng.uniform(2.5, 4.0, big.sum()) * R
+    r[big] = rng.uniform(*big_range, big.sum()) * R
     return rng.random((n, 3)), r
 
 
 @pytest.mark.parametrize("name", list(WIDE_CELLS))
 def test_build_pairs_with_a_wide_grading_matches_brute_force(name):
     from liqdem.dem.cell import perpendicular_widths
-    from liqdem.dem.neighbours import _split_radius
+    from liqdem.dem.neighbours import _bin_counts, _split_radius
 
-    n, H = WIDE_CELLS[name]
+    n, H, big_range = WIDE_CELLS[name]
     rng = np.random.default_rng(100 + list(WIDE_CELLS).index(name))
     for _ in range(3):
-        s, r = _wide_packing(rng, n)
-        assert _split_radius(r, r.max(), perpendicular_widths(H), SKIN) < r.max()  # split
+        s, r = _wide_packing(rng, n, big_range)
+        widths = perpendicular_widths(H)
+        rs = _split_radius(r, r.max(), widths, SKIN)
+        assert rs < r.max()  # the search splits
+        if name == "two_small_bins_z":
+            assert _bin_counts(widths, 2 * rs + SKIN, n)[2] == 2
         pl = PairList(n)
         pl.rebuild(s, r, H, SKIN)
         got = pair_set(pl.pi, pl.pj, pl.shift, pl.count)
         assert len(got) == pl.count  # no duplicates
         want = brute_set(s, r, H, SKIN)
-        assert sum(1 for p in want if max(r[p[0]], r[p[1]]) > 2 * R) > 50  # large grains' pairs
+        large = [p for p in want if max(r[p[0]], r[p[1]]) > rs]
+        assert len(large) > 20  # pairs with a large grain
+        assert any(min(r[p[0]], r[p[1]]) > rs for p in large)  # and of two large grains
         assert got == want, f"missing {sorted(want - got)[:5]}, extra {sorted(got - want)[:5]}"
         for i in range(n):
             rows = range(pl.start[i], pl.start[i + 1])
@@ -187,13 +196,16 @@ def test_build_pairs_with_a_wide_grading_matches_brute_force(name):
 
 
 def test_bin_layout_of_the_cases():
-    """The cases above do exercise one, two and three bins along an axis."""
+    """The cases above do exercise one, two and three bins along an axis (the bins the search
+    takes for the cases' first packings)."""
     from liqdem.dem.cell import perpendicular_widths
-    from liqdem.dem.neighbours import _bin_counts
+    from liqdem.dem.neighbours import _bin_counts, _split_radius
 
-    cutoff = 2 * 1.3 * R + SKIN
-    got = {name: tuple(_bin_counts(perpendicular_widths(H), cutoff, n))
-           for name, (n, H) in CELLS.items()}
+    got = {}
+    for name, (n, H) in CELLS.items():
+        _, r = _packing(np.random.default_rng(list(CELLS).index(name)), n, H)
+        widths = perpendicular_widths(H)
+        got[name] = tuple(_bin_counts(widths, 2 * _split_radius(r, r.max(), widths, SKIN) + SKIN, n))
     assert got["compressed_z"][2] == 1
     assert got["two_bins_z"][2] == 2
     assert got["two_bins_all"] == (2, 2, 2)

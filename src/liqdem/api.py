@@ -60,20 +60,33 @@ def cache_dir() -> Path:
     return Path(root)
 
 
-# The preparation's own version, in the specimen cache's key: raised whenever the same
-# configuration comes to make another specimen (2: from 6000 particles on, rows in memory).
-PREPARATION_SCHEME = 2
+# The code that decides a specimen, besides its configuration: the DEM core, the preparation
+# and the gradings. A change to any of them (other kernels round differently, and a packing
+# amplifies one ulp) may make another specimen of the same configuration.
+SPECIMEN_CODE = ("dem/*.py", "protocols/prepare.py", "psd.py")
+
+
+def specimen_code_digest() -> str:
+    """SHA-256 of the sources in SPECIMEN_CODE."""
+    import hashlib
+
+    root = Path(__file__).parent
+    h = hashlib.sha256()
+    for pattern in SPECIMEN_CODE:
+        for path in sorted(root.glob(pattern)):
+            h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 def specimen_key(cfg: Config) -> str:
-    """A hash of everything that decides a specimen (sample, material, numerics, the code)."""
+    """A hash of everything that decides a specimen: sample, material, numerics, the code."""
     import hashlib
     import json
 
     d = cfg.to_dict()
     key = {k: d[k] for k in ("sample", "material", "numerics")}
     key["liqdem"] = __version__
-    key["preparation"] = PREPARATION_SCHEME
+    key["code"] = specimen_code_digest()
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -3,7 +3,10 @@
 No file I/O, configuration parsing or printing happens here; the protocols drive it.
 """
 
-from ._jit import guard_cache
+import importlib
+import pkgutil
+
+from . import _jit
 from .contact import material_vector
 from .engine import (
     SAMPLE_FIELDS,
@@ -16,11 +19,10 @@ from .engine import (
     stress_control,
     void_ratio,
 )
-from .engine import run_steps as _run_steps
 from .fabric import contact_fabric, fabric_record
 
-# before any kernel is loaded from the cache: drop kernels built from other sources (see _jit)
-guard_cache(_run_steps)
+# before any kernel is loaded from the cache: it must be built from these sources (see _jit)
+_jit.stamp_kernels([importlib.import_module(f"{__name__}.{m.name}") for m in pkgutil.iter_modules(__path__)])
 
 __all__ = [
     "SAMPLE_FIELDS",

@@ -13,9 +13,8 @@ iterations), and the cost was about 6 % at 3000 particles.
 Numba checks a cached kernel against its own source file only, but a kernel carries the code of
 the kernels it calls from other files (``run_steps`` in ``engine.py`` holds the contact law of
 ``contact.py``). After a change to one file the cache would hand out kernels built from the old
-code of that file: a stale contact law, or a crash where the arrays changed. So the cache is
-also stamped with a digest of all the core's sources (:func:`drop_stale_cache`), and a change to
-any of them drops the whole core's cache.
+code of that file: a stale contact law, or a crash where the arrays changed. So every kernel's
+cache stamp also holds a digest of all the core's sources (:func:`stamp_kernels`).
 """
 
 from __future__ import annotations
@@ -43,9 +42,6 @@ def jit(fn=None, **options):
     return numba.jit(**policy)(fn)
 
 
-STAMP_FILE = "liqdem-kernels.sha256"
-
-
 def sources_digest(directory: Path) -> str:
     """SHA-256 of the names and contents of the Python sources in ``directory``."""
     h = hashlib.sha256()
@@ -54,41 +50,29 @@ def sources_digest(directory: Path) -> str:
     return h.hexdigest()
 
 
-def drop_stale_cache(cache_dir: Path, digest: str, modules: set[str]) -> bool:
-    """Remove the cached kernels of ``modules`` from ``cache_dir`` unless the stamp there is
-    ``digest``; then write the stamp. True when something was dropped.
+CORE_DIGEST = sources_digest(Path(__file__).parent)
 
-    A cache file is named ``<module>.<function>-<line>.py<ver>.nbi`` (or ``.nbc``). A directory
-    that cannot be written is left as it is: numba then does not cache there either.
+
+def stamp_kernels(modules) -> int:
+    """Make the cache of every kernel defined in ``modules`` depend on all the core's sources.
+
+    Numba writes, with a kernel's cached code, a stamp of the kernel's own source file, and
+    takes the code only while that stamp is current. This adds :data:`CORE_DIGEST` to it, so
+    a change to any file of the core makes every cached kernel stale: it is compiled again and
+    saved over the old one. A process started before the change keeps the old digest, so what it
+    saves is stale for the processes started after. Must run before a kernel is first called
+    (numba reads the cache then); returns the number of kernels stamped.
     """
-    cache_dir = Path(cache_dir)
-    stamp = cache_dir / STAMP_FILE
-    try:
-        if stamp.read_text().strip() == digest:
-            return False
-    except OSError:
-        pass
-    dropped = False
-    try:
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        for path in cache_dir.iterdir():
-            if path.suffix in (".nbi", ".nbc") and path.name.split(".", 1)[0] in modules:
-                path.unlink(missing_ok=True)
-                dropped = True
-        part = stamp.with_name(f"{STAMP_FILE}.{os.getpid()}")
-        part.write_text(digest + "\n")
-        part.replace(stamp)
-    except OSError:
-        pass
-    return dropped
-
-
-def guard_cache(kernel) -> None:
-    """Stamp the cache directory of ``kernel`` (a dispatcher of this package) with the digest
-    of the package's sources, dropping its kernels if they were built from other sources."""
-    cache_dir = getattr(getattr(kernel, "_cache", None), "_cache_path", None)
-    if cache_dir is None:  # caching off (or a numba without a file cache)
-        return
-    here = Path(__file__).parent
-    modules = {path.stem for path in here.glob("*.py")}
-    drop_stale_cache(Path(cache_dir), sources_digest(here), modules)
+    done = 0
+    for module in modules:
+        for obj in vars(module).values():
+            index = getattr(getattr(obj, "_cache", None), "_cache_file", None)
+            py_func = getattr(obj, "py_func", None)
+            if index is None or py_func is None or py_func.__module__ != module.__name__:
+                continue  # not cached, or another module's kernel (stamped there)
+            own = getattr(index, "_liqdem_own_stamp", None)
+            if own is None:
+                own = index._liqdem_own_stamp = index._source_stamp
+            index._source_stamp = (own, CORE_DIGEST)
+            done += 1
+    return done

@@ -125,7 +125,8 @@ def _split_radius(r, rmax, widths, skin):
     best = rmax
     best_cost = np.inf
     for c in range(len(SPLIT_CANDIDATES) + 1):
-        rs = rmax if c == len(SPLIT_CANDIDATES) else min(SPLIT_CANDIDATES[c] * rmean, rmax)
+        # r_max first: a tie (a one-size grading) keeps the search without a split
+        rs = rmax if c == 0 else min(SPLIT_CANDIDATES[c - 1] * rmean, rmax)
         nb = _bin_counts(widths, 2.0 * rs + skin, n)
         per_bin = 1.0 + n / (nb[0] * nb[1] * nb[2])
         cost = 0.0
@@ -221,8 +222,8 @@ def build_pairs(s, r, H, skin, pi, pj, shift, start):
                     flat = (t0 * nb[1] + t1) * nb[2] + t2
                     for m in range(counts[flat], counts[flat + 1]):
                         j = members[m]
-                        if j == g or (r[j] > rs and j < g):  # itself; a large one finds it
-                            continue
+                        if j == g or (r[j] > rs and j < g):  # itself; a large j < g finds
+                            continue                          # this pair itself
                         if j > g:
                             lo, hi, q0, q1, q2 = g, j, n0, n1, n2
                         else:
@@ -290,7 +291,8 @@ def build_pairs(s, r, H, skin, pi, pj, shift, start):
 
 @jit(inline="always")
 def _sort_block(pj, shift, first, count):
-    """Insertion sort of one particle's block by (j, shift): blocks are short (tens of pairs)."""
+    """Insertion sort of one particle's block by (j, shift): blocks are short (tens of pairs;
+    a few hundred for the largest grains of a wide grading, few of them)."""
     for a in range(first + 1, count):
         ja, s0, s1, s2 = pj[a], shift[a, 0], shift[a, 1], shift[a, 2]
         ka = _key(ja, s0, s1, s2)
