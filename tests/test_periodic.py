@@ -125,25 +125,31 @@ CELLS = {
 }
 
 
+def _assert_list_is_brute_force(s, r, H):
+    """The pair list of (s, r, H) holds the brute-force pairs, each once, every particle's block
+    sorted by (j, shift) where start[] says; returns the brute-force set."""
+    n = s.shape[0]
+    pl = PairList(n)
+    pl.rebuild(s, r, H, SKIN)
+    got = pair_set(pl.pi, pl.pj, pl.shift, pl.count)
+    assert len(got) == pl.count  # no duplicates
+    want = brute_set(s, r, H, SKIN)
+    assert got == want, f"missing {sorted(want - got)[:5]}, extra {sorted(got - want)[:5]}"
+    for i in range(n):
+        rows = range(pl.start[i], pl.start[i + 1])
+        block = [(int(pl.pj[k]), *map(int, pl.shift[k])) for k in rows]
+        assert block == sorted(block)
+        assert all(int(pl.pi[k]) == i for k in rows)
+    return want
+
+
 @pytest.mark.parametrize("name", list(CELLS))
 def test_build_pairs_matches_brute_force(name):
     n, H = CELLS[name]
     rng = np.random.default_rng(list(CELLS).index(name))
     for _ in range(3):
         s, r = _packing(rng, n, H)
-        pl = PairList(n)
-        pl.rebuild(s, r, H, SKIN)
-        got = pair_set(pl.pi, pl.pj, pl.shift, pl.count)
-        assert len(got) == pl.count  # no duplicates
-        want = brute_set(s, r, H, SKIN)
-        assert len(want) > 0
-        assert got == want, f"missing {sorted(want - got)[:5]}, extra {sorted(got - want)[:5]}"
-        # each particle's block is sorted by (j, shift) and starts where start[] says
-        for i in range(n):
-            rows = range(pl.start[i], pl.start[i + 1])
-            block = [(int(pl.pj[k]), *map(int, pl.shift[k])) for k in rows]
-            assert block == sorted(block)
-            assert all(int(pl.pi[k]) == i for k in rows)
+        assert len(_assert_list_is_brute_force(s, r, H)) > 0
 
 
 # A wide grading: a few grains of 2.5-4 R among grains of 0.5-1 R. The search then splits the
@@ -179,20 +185,10 @@ def test_build_pairs_with_a_wide_grading_matches_brute_force(name):
         assert rs < r.max()  # the search splits
         if name == "two_small_bins_z":
             assert _bin_counts(widths, 2 * rs + SKIN, n)[2] == 2
-        pl = PairList(n)
-        pl.rebuild(s, r, H, SKIN)
-        got = pair_set(pl.pi, pl.pj, pl.shift, pl.count)
-        assert len(got) == pl.count  # no duplicates
-        want = brute_set(s, r, H, SKIN)
+        want = _assert_list_is_brute_force(s, r, H)
         large = [p for p in want if max(r[p[0]], r[p[1]]) > rs]
         assert len(large) > 20  # pairs with a large grain
         assert any(min(r[p[0]], r[p[1]]) > rs for p in large)  # and of two large grains
-        assert got == want, f"missing {sorted(want - got)[:5]}, extra {sorted(got - want)[:5]}"
-        for i in range(n):
-            rows = range(pl.start[i], pl.start[i + 1])
-            block = [(int(pl.pj[k]), *map(int, pl.shift[k])) for k in rows]
-            assert block == sorted(block)
-            assert all(int(pl.pi[k]) == i for k in rows)
 
 
 def test_bin_layout_of_the_cases():

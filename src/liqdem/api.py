@@ -68,14 +68,9 @@ SPECIMEN_CODE = ("dem/*.py", "protocols/prepare.py", "psd.py")
 
 def specimen_code_digest() -> str:
     """SHA-256 of the sources in SPECIMEN_CODE."""
-    import hashlib
+    from .dem._jit import sources_digest
 
-    root = Path(__file__).parent
-    h = hashlib.sha256()
-    for pattern in SPECIMEN_CODE:
-        for path in sorted(root.glob(pattern)):
-            h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
-    return h.hexdigest()
+    return sources_digest(Path(__file__).parent, SPECIMEN_CODE)
 
 
 def specimen_key(cfg: Config) -> str:

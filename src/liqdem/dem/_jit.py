@@ -42,11 +42,14 @@ def jit(fn=None, **options):
     return numba.jit(**policy)(fn)
 
 
-def sources_digest(directory: Path) -> str:
-    """SHA-256 of the names and contents of the Python sources in ``directory``."""
+def sources_digest(directory: Path, patterns=("*.py",)) -> str:
+    """SHA-256 of the paths (relative to ``directory``) and contents of the files that match
+    ``patterns`` there."""
+    root = Path(directory)
     h = hashlib.sha256()
-    for path in sorted(Path(directory).glob("*.py")):
-        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    for pattern in patterns:
+        for path in sorted(root.glob(pattern)):
+            h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
 
 

@@ -162,6 +162,50 @@ def _image(t, nb):
     return t - n * nb, n
 
 
+@jit(inline="always")
+def _put(pi, pj, shift, k, i, j, n0, n1, n2):
+    """Row k of a pair list: (i, j, image n)."""
+    pi[k] = i
+    pj[k] = j
+    shift[k, 0] = n0
+    shift[k, 1] = n1
+    shift[k, 2] = n2
+
+
+@jit(inline="always")
+def _search_from(g, m0, m1, m2, large, rs, s, r, H, skin, nb, pbin, counts, members, oi, oj, on,
+                 count):
+    """Append to (oi, oj, on) from row ``count`` the pairs of particle g in the bins within
+    (m0, m1, m2) of its own, as (lower index, higher, image of the higher seen from the lower).
+    A small g (``large`` False) takes the small j > g; a large g every j but a large one of
+    lower index, which finds the pair itself. Returns the new count, or BUILD_OVERFLOW."""
+    cap = oi.shape[0]
+    for o0 in range(-m0, m0 + 1):
+        t0, n0 = _image(pbin[g, 0] + o0, nb[0])
+        for o1 in range(-m1, m1 + 1):
+            t1, n1 = _image(pbin[g, 1] + o1, nb[1])
+            for o2 in range(-m2, m2 + 1):
+                t2, n2 = _image(pbin[g, 2] + o2, nb[2])
+                flat = (t0 * nb[1] + t1) * nb[2] + t2
+                for m in range(counts[flat], counts[flat + 1]):
+                    j = members[m]
+                    if large:
+                        if j == g or (r[j] > rs and j < g):
+                            continue
+                    elif j <= g or r[j] > rs:
+                        continue
+                    if j > g:
+                        lo, hi, q0, q1, q2 = g, j, n0, n1, n2
+                    else:
+                        lo, hi, q0, q1, q2 = j, g, -n0, -n1, -n2
+                    if _close(s, r, H, skin, lo, hi, q0, q1, q2):
+                        if count >= cap:
+                            return BUILD_OVERFLOW
+                        _put(oi, oj, on, count, lo, hi, q0, q1, q2)
+                        count += 1
+    return count
+
+
 @jit
 def build_pairs(s, r, H, skin, pi, pj, shift, start):
     """Fill (pi, pj, shift, start) with the pairs closer than ``skin``; return the count.
@@ -210,33 +254,12 @@ def build_pairs(s, r, H, skin, pi, pj, shift, start):
     big_n = np.empty((cap, 3), dtype=np.int64)
     nbig = 0
     for g in range(n):
-        if r[g] <= rs:
-            continue
-        m0, m1, m2 = _stencil(r[g] + rmax + skin, nb, widths)
-        for o0 in range(-m0, m0 + 1):
-            t0, n0 = _image(pbin[g, 0] + o0, nb[0])
-            for o1 in range(-m1, m1 + 1):
-                t1, n1 = _image(pbin[g, 1] + o1, nb[1])
-                for o2 in range(-m2, m2 + 1):
-                    t2, n2 = _image(pbin[g, 2] + o2, nb[2])
-                    flat = (t0 * nb[1] + t1) * nb[2] + t2
-                    for m in range(counts[flat], counts[flat + 1]):
-                        j = members[m]
-                        if j == g or (r[j] > rs and j < g):  # itself; a large j < g finds
-                            continue                          # this pair itself
-                        if j > g:
-                            lo, hi, q0, q1, q2 = g, j, n0, n1, n2
-                        else:
-                            lo, hi, q0, q1, q2 = j, g, -n0, -n1, -n2
-                        if _close(s, r, H, skin, lo, hi, q0, q1, q2):
-                            if nbig >= cap:
-                                return BUILD_OVERFLOW
-                            big_i[nbig] = lo
-                            big_j[nbig] = hi
-                            big_n[nbig, 0] = q0
-                            big_n[nbig, 1] = q1
-                            big_n[nbig, 2] = q2
-                            nbig += 1
+        if r[g] > rs:
+            m0, m1, m2 = _stencil(r[g] + rmax + skin, nb, widths)
+            nbig = _search_from(g, m0, m1, m2, True, rs, s, r, H, skin, nb, pbin, counts, members,
+                                big_i, big_j, big_n, nbig)
+            if nbig < 0:
+                return nbig
     # grouped by their lower index (a counting sort)
     big_start = np.zeros(n + 1, dtype=np.int64)
     for q in range(nbig):
@@ -254,35 +277,15 @@ def build_pairs(s, r, H, skin, pi, pj, shift, start):
         start[i] = count
         first = count
         if r[i] <= rs:
-            for o0 in range(-1, 2):
-                t0, n0 = _image(pbin[i, 0] + o0, nb[0])
-                for o1 in range(-1, 2):
-                    t1, n1 = _image(pbin[i, 1] + o1, nb[1])
-                    for o2 in range(-1, 2):
-                        t2, n2 = _image(pbin[i, 2] + o2, nb[2])
-                        flat = (t0 * nb[1] + t1) * nb[2] + t2
-                        for m in range(counts[flat], counts[flat + 1]):
-                            j = members[m]
-                            if j <= i or r[j] > rs:
-                                continue
-                            if _close(s, r, H, skin, i, j, n0, n1, n2):
-                                if count >= cap:
-                                    return BUILD_OVERFLOW
-                                pi[count] = i
-                                pj[count] = j
-                                shift[count, 0] = n0
-                                shift[count, 1] = n1
-                                shift[count, 2] = n2
-                                count += 1
+            count = _search_from(i, 1, 1, 1, False, rs, s, r, H, skin, nb, pbin, counts, members,
+                                 pi, pj, shift, count)
+            if count < 0:
+                return count
         for b in range(big_start[i], big_start[i + 1]):
-            q = big_order[b]
             if count >= cap:
                 return BUILD_OVERFLOW
-            pi[count] = i
-            pj[count] = big_j[q]
-            shift[count, 0] = big_n[q, 0]
-            shift[count, 1] = big_n[q, 1]
-            shift[count, 2] = big_n[q, 2]
+            q = big_order[b]
+            _put(pi, pj, shift, count, i, big_j[q], big_n[q, 0], big_n[q, 1], big_n[q, 2])
             count += 1
         _sort_block(pj, shift, first, count)
     start[n] = count
