@@ -130,3 +130,33 @@ def test_the_working_list_changes_nothing(parallel, monkeypatch):
     for name in ("s", "u", "w", "force", "torque", "sums"):
         assert np.array_equal(getattr(near, name), getattr(whole, name)), name
     assert np.array_equal(near.pairs.hist[: near.pairs.count], whole.pairs.hist[: whole.pairs.count])
+
+
+@pytest.mark.parametrize("parallel", [False, True], ids=["serial", "threaded"])
+def test_the_sums_are_added_only_where_read_and_change_nothing(parallel):
+    """Under strain control the contact loops add the stress sums only at the sampled steps and
+    the last one: the same run, bit for bit, as one that adds them at every step, and the same
+    samples at the steps both take."""
+    settled = _packing(parallel, 400)
+    settled.run(50, strain_control(rate=(0.0, 0.0, 0.0)))  # the gas's overlaps push apart
+    state = settled.snapshot()
+    ctrl = strain_control(rate=(1e-3, -2e-3, 1e-3))
+
+    def run(sample_every):
+        sysm = _packing(parallel, 400)
+        sysm.restore(state)
+        rows = sysm.run(200, ctrl, sample_every=sample_every)
+        return sysm, rows
+
+    every, every_rows = run(1)
+    sparse, sparse_rows = run(7)
+    never, _ = run(0)
+    assert every.sums[12] > 50  # contacts: the sums are those of the last step
+    counter = state["clock"][2] + np.arange(every_rows.shape[0])  # a sample every 7 of the counter
+    assert sparse_rows.shape[0] == 28  # steps 56, 63, ..., 245
+    assert np.array_equal(sparse_rows, every_rows[counter % 7 == 0])
+    for other in (sparse, never):
+        for name in ("s", "u", "w", "force", "torque", "sums"):
+            assert np.array_equal(getattr(other, name), getattr(every, name)), name
+        assert np.array_equal(other.pairs.hist[: other.pairs.count],
+                              every.pairs.hist[: every.pairs.count])

@@ -581,16 +581,19 @@ def contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force
     """
     if _is_linear(mat):
         contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat), None,
-                     dt, force, torque, sums)
+                     dt, force, torque, sums, True)
     else:
         contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat),
-                     _extra_tuple(mat), dt, force, torque, sums)
+                     _extra_tuple(mat), dt, force, torque, sums, True)
 
 
 @jit
-def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force, torque, sums):
+def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force, torque, sums,
+                 with_sums):
     """:func:`contact_forces` with the law's parameters as tuples (:func:`law_parameters`),
-    compiled for one law."""
+    compiled for one law. ``sums`` is written only ``with_sums``: a step that needs neither the
+    stress nor the stiffness (strain control between samples) skips their 14 sums per contact,
+    and the forces and histories are the same bit for bit either way."""
     n = s.shape[0]
     for i in range(n):
         for k in range(3):
@@ -606,7 +609,8 @@ def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, 
         nc = _block(p0, min(npairs, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, law, extra,
                     dt, buf, idx, apart)
         for q in range(nc):
-            _add_contact_sums(acc, 0, buf, q)
+            if with_sums:
+                _add_contact_sums(acc, 0, buf, q)
             p = idx[q]
             i = _index(pi[p])
             j = _index(pj[p])
@@ -616,8 +620,9 @@ def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, 
                 force[j, k] += f
                 torque[i, k] += buf[_at(B_TI + k, q)]
                 torque[j, k] += buf[_at(B_TJ + k, q)]
-    for k in range(N_BLOCK_SUMS):
-        sums[k] = acc[0, k]
+    if with_sums:
+        for k in range(N_BLOCK_SUMS):
+            sums[k] = acc[0, k]
 
 
 @jit(inline="always")
@@ -635,11 +640,12 @@ def contact_forces_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, 
     number of threads (:func:`contact_loop_parallel`)."""
     if _is_linear(mat):
         contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat),
-                              None, dt, force, torque, sums, start, foreign, foreign_j, chunk_sums)
+                              None, dt, force, torque, sums, True, start, foreign, foreign_j,
+                              chunk_sums)
     else:
         contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat),
-                              _extra_tuple(mat), dt, force, torque, sums, start, foreign, foreign_j,
-                              chunk_sums)
+                              _extra_tuple(mat), dt, force, torque, sums, True, start, foreign,
+                              foreign_j, chunk_sums)
 
 
 @jit(inline="always")
@@ -650,8 +656,9 @@ def _chunk_start(c, n, nchunks):
 
 @jit(parallel=True)
 def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force,
-                          torque, sums, start, foreign, foreign_j, chunk_sums):
-    """:func:`contact_forces_parallel` with the law's parameters as tuples, compiled for one law.
+                          torque, sums, with_sums, start, foreign, foreign_j, chunk_sums):
+    """:func:`contact_forces_parallel` with the law's parameters as tuples, compiled for one law;
+    ``sums`` is written only ``with_sums`` (see :func:`contact_loop`).
 
     The particles are cut into :func:`parallel_chunks` fixed ranges; a chunk owns the pairs whose
     i is in its range (the pair list is sorted by i: ``start``) and the forces of its particles.
@@ -688,7 +695,8 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
             nc = _block(p0, min(last, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, law, extra,
                         dt, buf, idx, apart)
             for q in range(nc):
-                _add_contact_sums(chunk_sums, c, buf, q)
+                if with_sums:
+                    _add_contact_sums(chunk_sums, c, buf, q)
                 p = idx[q]
                 i = _index(pi[p])
                 j = pj[p]
@@ -731,11 +739,12 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
             for k in range(3):
                 force[j, k] += foreign[e, k]
                 torque[j, k] += foreign[e, 3 + k]
-    for k in range(N_BLOCK_SUMS):
-        sums[k] = 0.0
-    for c in range(nchunks):
+    if with_sums:
         for k in range(N_BLOCK_SUMS):
-            sums[k] += chunk_sums[c, k]
+            sums[k] = 0.0
+        for c in range(nchunks):
+            for k in range(N_BLOCK_SUMS):
+                sums[k] += chunk_sums[c, k]
 
 
 @jit

@@ -159,22 +159,34 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs
     number of threads (they differ from the serial ones by rounding only). Numba prunes the
     branch on ``chunks is None`` when it compiles the chunk, so a serial run does not compile the
     threaded kernels (about 40 % of the compile time).
+
+    The contact loop adds the stress and stiffness sums (14 per contact) only at the steps that
+    read them: every step under stress or fluid control, the sampled steps and the last of the
+    ``nsteps``, so that ``sums`` is that of the last step when a run returns. The forces and
+    histories are the same bit for bit either way.
     """
     dt = clock[1]
     nsamp = 0
     cap = samples.shape[0]
+    control_reads_sums = False
+    for k in range(3):
+        if ctrl[C_MODE + k] != STRAIN:
+            control_reads_sums = True
     for step in range(nsteps):
         t = clock[0]
+        sample_now = sample_every > 0 and int(clock[2]) % sample_every == 0
+        with_sums = control_reads_sums or sample_now or step == nsteps - 1
         if chunks is None:
             contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force,
-                         torque, sums)
+                         torque, sums, with_sums)
         else:
             start, foreign, foreign_j, chunk_sums = chunks
             contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt,
-                                  force, torque, sums, start, foreign, foreign_j, chunk_sums)
+                                  force, torque, sums, with_sums, start, foreign, foreign_j,
+                                  chunk_sums)
         vol = det3(H)
         _control(L, ctrl, sums, vol, t, dt)
-        if sample_every > 0 and int(clock[2]) % sample_every == 0:
+        if sample_now:
             if nsamp >= cap:
                 return step, STATUS_SAMPLES_FULL, nsamp
             row = samples[nsamp]
@@ -327,7 +339,7 @@ class System:
         self._sync_material()
         contact_loop(self.s, self.u, self.w, self.r, self.H, self.L, p.pi, p.pj, p.shift,
                      hist, p.count, *law_parameters(self.mat), 0.0, self.force, self.torque,
-                     self.sums)
+                     self.sums, True)
         vol = self.volume
         sig = self.sums[:9].reshape(3, 3) / vol
         sig = 0.5 * (sig + sig.T)
