@@ -666,7 +666,8 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
     goes straight to j when j is the chunk's own, else to the chunk's list of foreign
     contributions (``foreign``: force and torque on j, ``foreign_j``: j; at the chunk's own pair
     slots, at most one per pair). Then the foreign contributions are grouped by the chunk of j,
-    in source order (a counting sort), and pass 2, one chunk per task, adds them to its
+    in source order (a counting sort: pass 1 counts them per source and destination chunk, and the
+    slots are filled one source chunk per task), and pass 2, one chunk per task, adds them to its
     particles. Every sum is taken in an order that the thread count does not change. The pairs
     are those of ``start`` (the list sorted by i, ``start[n] == npairs``, as the pair list keeps it).
     """
@@ -676,10 +677,14 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
     nforeign = np.zeros(nchunks, dtype=np.int64)
     chunk_of = np.empty(n, dtype=np.int64)
     for c in numba.prange(nchunks):
+        for i in range(_chunk_start(c, n, nchunks), _chunk_start(c + 1, n, nchunks)):
+            chunk_of[i] = c
+    # counts[src, c]: the foreign contributions of chunk src to the particles of chunk c
+    counts = np.zeros((nchunks, nchunks), dtype=np.int64)
+    for c in numba.prange(nchunks):
         lo = _chunk_start(c, n, nchunks)
         hi = _chunk_start(c + 1, n, nchunks)
         for i in range(lo, hi):
-            chunk_of[i] = c
             for k in range(3):
                 force[i, k] = 0.0
                 torque[i, k] = 0.0
@@ -714,24 +719,27 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
                         foreign[nf, 3 + k] = buf[_at(B_TJ + k, q)]
                 if not own:
                     foreign_j[nf] = j
+                    counts[c, chunk_of[ju]] += 1
                     nf += 1
         nforeign[c] = nf - first
-    # the foreign contributions grouped by the chunk of j, each group in source order
-    group = np.zeros(nchunks + 1, dtype=np.int64)
-    for src in range(nchunks):
-        first = start[_chunk_start(src, n, nchunks)]
-        for e in range(first, first + nforeign[src]):
-            group[chunk_of[foreign_j[e]] + 1] += 1
+    # the foreign contributions grouped by the chunk of j, each group in source order: a counting
+    # sort whose counts came with pass 1; the slots of (src, c) follow those of (src - 1, c)
+    group = np.empty(nchunks + 1, dtype=np.int64)
+    fill = np.empty((nchunks, nchunks), dtype=np.int64)
+    total = 0
     for c in range(nchunks):
-        group[c + 1] += group[c]
-    fill = group[:-1].copy()
-    order = np.empty(group[nchunks], dtype=np.int64)
-    for src in range(nchunks):
+        group[c] = total
+        for src in range(nchunks):
+            fill[src, c] = total
+            total += counts[src, c]
+    group[nchunks] = total
+    order = np.empty(total, dtype=np.int64)
+    for src in numba.prange(nchunks):
         first = start[_chunk_start(src, n, nchunks)]
         for e in range(first, first + nforeign[src]):
-            c = chunk_of[foreign_j[e]]
-            order[fill[c]] = e
-            fill[c] += 1
+            c = chunk_of[_index(foreign_j[e])]
+            order[fill[src, c]] = e
+            fill[src, c] += 1
     for c in numba.prange(nchunks):
         for m in range(group[c], group[c + 1]):
             e = order[m]
