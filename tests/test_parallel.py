@@ -160,3 +160,38 @@ def test_the_sums_are_added_only_where_read_and_change_nothing(parallel):
             assert np.array_equal(getattr(other, name), getattr(every, name)), name
         assert np.array_equal(other.pairs.hist[: other.pairs.count],
                               every.pairs.hist[: every.pairs.count])
+
+
+def test_a_full_sample_buffer_loses_and_repeats_no_step(monkeypatch):
+    """A chunk whose sample buffer is full returns before the step that would sample: the run
+    goes on with the buffer emptied, the same run bit for bit as one with room for every sample."""
+    settled = _packing(False, 400)
+    settled.run(50, strain_control(rate=(0.0, 0.0, 0.0)))
+    state = settled.snapshot()
+    ctrl = strain_control(rate=(1e-3, -2e-3, 1e-3))
+    statuses = []
+    chunk = engine.run_steps
+
+    def counted(*args):
+        done, status, k = chunk(*args)
+        statuses.append(status)
+        return done, status, k
+
+    monkeypatch.setattr(engine, "run_steps", counted)
+
+    def run():
+        sysm = _packing(False, 400)
+        sysm.restore(state)
+        return sysm, sysm.run(200, ctrl, sample_every=1)
+
+    roomy, roomy_rows = run()
+    assert engine.STATUS_SAMPLES_FULL not in statuses
+    monkeypatch.setattr(engine.System, "_sample_rows", staticmethod(lambda nsteps, every: 2))
+    cramped, cramped_rows = run()
+    assert statuses.count(engine.STATUS_SAMPLES_FULL) > 10
+    assert roomy_rows.shape[0] == 200
+    assert np.array_equal(cramped_rows, roomy_rows)
+    for name in ("s", "u", "w", "force", "torque", "sums", "clock"):
+        assert np.array_equal(getattr(cramped, name), getattr(roomy, name)), name
+    assert np.array_equal(cramped.pairs.hist[: cramped.pairs.count],
+                          roomy.pairs.hist[: roomy.pairs.count])

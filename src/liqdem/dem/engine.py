@@ -175,6 +175,8 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs
     for step in range(nsteps):
         t = clock[0]
         sample_now = sample_every > 0 and int(clock[2]) % sample_every == 0
+        if sample_now and nsamp >= cap:  # before the step starts: the next call takes it whole
+            return step, STATUS_SAMPLES_FULL, nsamp
         with_sums = control_reads_sums or sample_now or step == nsteps - 1
         if chunks is None:
             contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force,
@@ -187,8 +189,6 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs
         vol = det3(H)
         _control(L, ctrl, sums, vol, t, dt)
         if sample_now:
-            if nsamp >= cap:
-                return step, STATUS_SAMPLES_FULL, nsamp
             row = samples[nsamp]
             row[0] = t
             row[1] = H[0, 0]
@@ -291,8 +291,7 @@ class System:
 
     def run(self, nsteps: int, ctrl: np.ndarray, sample_every: int = 0) -> np.ndarray:
         """Advance ``nsteps`` steps under the controller ``ctrl``; return the sample table."""
-        expected = nsteps // sample_every + 2 if sample_every > 0 else 0
-        samples = np.zeros((max(expected, 1), N_SAMPLE))
+        samples = np.zeros((self._sample_rows(nsteps, sample_every), N_SAMPLE))
         self._sync_material()
         out = []
         left = int(nsteps)
@@ -331,6 +330,12 @@ class System:
             p.write_back()
             p.ncount = 0  # written back: the list is current, the working list empty
         return np.concatenate(out) if out else np.zeros((0, N_SAMPLE))
+
+    @staticmethod
+    def _sample_rows(nsteps: int, sample_every: int) -> int:
+        """Rows of a run's sample buffer: room for all its samples (a chunk that fills the
+        buffer returns before its next step, and the run goes on with the buffer emptied)."""
+        return max(nsteps // sample_every + 2 if sample_every > 0 else 0, 1)
 
     def measure(self) -> dict:
         """Stress, contacts and unbalanced force of the current state, without advancing it."""
