@@ -136,14 +136,15 @@ def test_the_working_list_changes_nothing(parallel, monkeypatch):
 def test_the_sums_are_added_only_where_read_and_change_nothing(parallel):
     """Under strain control the contact loops add the stress sums only at the sampled steps and
     the last one: the same run, bit for bit, as one that adds them at every step, and the same
-    samples at the steps both take."""
-    settled = _packing(parallel, 400)
+    samples at the steps both take (threaded: 1600 particles, three chunks)."""
+    n = 1600 if parallel else 400
+    settled = _packing(parallel, n)
     settled.run(50, strain_control(rate=(0.0, 0.0, 0.0)))  # the gas's overlaps push apart
     state = settled.snapshot()
     ctrl = strain_control(rate=(1e-3, -2e-3, 1e-3))
 
     def run(sample_every):
-        sysm = _packing(parallel, 400)
+        sysm = _packing(parallel, n)
         sysm.restore(state)
         rows = sysm.run(200, ctrl, sample_every=sample_every)
         return sysm, rows
@@ -152,7 +153,8 @@ def test_the_sums_are_added_only_where_read_and_change_nothing(parallel):
     sparse, sparse_rows = run(7)
     never, _ = run(0)
     assert every.sums[12] > 50  # contacts: the sums are those of the last step
-    counter = state["clock"][2] + np.arange(every_rows.shape[0])  # a sample every 7 of the counter
+    assert every_rows.shape[0] == 200
+    counter = state["clock"][2] + np.arange(200)  # a sample every 7 of the counter
     assert sparse_rows.shape[0] == 28  # steps 56, 63, ..., 245
     assert np.array_equal(sparse_rows, every_rows[counter % 7 == 0])
     for other in (sparse, never):
@@ -187,6 +189,7 @@ def test_a_full_sample_buffer_loses_and_repeats_no_step(monkeypatch):
     roomy, roomy_rows = run()
     assert engine.STATUS_SAMPLES_FULL not in statuses
     monkeypatch.setattr(engine.System, "_sample_rows", staticmethod(lambda nsteps, every: 2))
+    statuses.clear()
     cramped, cramped_rows = run()
     assert statuses.count(engine.STATUS_SAMPLES_FULL) > 10
     assert roomy_rows.shape[0] == 200

@@ -680,7 +680,7 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
         for i in range(_chunk_start(c, n, nchunks), _chunk_start(c + 1, n, nchunks)):
             chunk_of[i] = c
     # counts[src, c]: the foreign contributions of chunk src to the particles of chunk c
-    counts = np.zeros((nchunks, nchunks), dtype=np.int64)
+    counts = np.empty((nchunks, nchunks), dtype=np.int64)
     for c in numba.prange(nchunks):
         lo = _chunk_start(c, n, nchunks)
         hi = _chunk_start(c + 1, n, nchunks)
@@ -696,6 +696,7 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
         first = start[lo]
         last = start[hi]
         nf = first
+        mine = np.zeros(nchunks, dtype=np.int64)  # counts[c], in no cache line of another task
         for p0 in range(first, last, PAIR_BLOCK):
             nc = _block(p0, min(last, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, law, extra,
                         dt, buf, idx, apart)
@@ -719,9 +720,11 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
                         foreign[nf, 3 + k] = buf[_at(B_TJ + k, q)]
                 if not own:
                     foreign_j[nf] = j
-                    counts[c, chunk_of[ju]] += 1
+                    mine[chunk_of[ju]] += 1
                     nf += 1
         nforeign[c] = nf - first
+        for dest in range(nchunks):
+            counts[c, dest] = mine[dest]
     # the foreign contributions grouped by the chunk of j, each group in source order: a counting
     # sort whose counts came with pass 1; the slots of (src, c) follow those of (src - 1, c)
     group = np.empty(nchunks + 1, dtype=np.int64)

@@ -1,19 +1,21 @@
 """The time-step loop: one compiled chunk of many steps, and the Python object that drives it.
 
-Stage order of a step (fixed, in :func:`run_steps`): contact loop (forces, torques, stress,
-stiffness) -> cell controller (velocity gradient from the stress or the strain schedule, or the
-volume a compressible pore fluid allows) ->
-leapfrog (damping, velocities, reduced positions) -> cell update ``H <- exp(L dt) H`` -> Verlet
-validity checks. A chunk returns early when the neighbour list must be rebuilt, the working list
-(the pairs the contact loops take, see :mod:`liqdem.dem.neighbours`) selected again, or the state
-is no longer finite; :class:`System` rebuilds or selects and continues, and writes the working
-list's histories back into the pair list when :meth:`System.run` returns.
+Stage order of a step (fixed, in :func:`run_steps`): contact loop (forces, torques; the stress
+and stiffness sums at the steps that read them) -> cell controller (velocity gradient from the
+stress or the strain schedule, or the volume a compressible pore fluid allows) -> leapfrog
+(damping, velocities, reduced positions) -> cell update ``H <- exp(L dt) H`` -> Verlet validity
+checks. A chunk returns early when the neighbour list must be rebuilt, the working list (the
+pairs the contact loops take, see :mod:`liqdem.dem.neighbours`) selected again, the sample buffer
+is full (before the step that would sample), or the state is no longer finite; :class:`System`
+rebuilds or selects and continues, and writes the working list's histories back into the pair
+list when :meth:`System.run` returns.
 """
 
 from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from ._jit import jit
@@ -162,8 +164,9 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs
 
     The contact loop adds the stress and stiffness sums (14 per contact) only at the steps that
     read them: every step under stress or fluid control, the sampled steps and the last of the
-    ``nsteps``, so that ``sums`` is that of the last step when a run returns. The forces and
-    histories are the same bit for bit either way.
+    ``nsteps``, so that ``sums`` is that of the last step when the chunk completes its ``nsteps``
+    (:meth:`System.run`: when the run returns). The forces and histories are the same bit for bit
+    either way.
     """
     dt = clock[1]
     nsamp = 0
@@ -302,6 +305,11 @@ class System:
         inv_m3 = np.repeat(self.inv_m, 3)
         inv_I3 = np.repeat(self.inv_I, 3)
         gap = NEAR_GAP * self.skin
+        if self.parallel:
+            # start numba's threads before the first threaded chunk: run_steps is not itself
+            # parallel, and taken from the cache it may not start them (numba issue 8578; a
+            # threaded run then crashed in a fresh process, here, until a thread call came first)
+            numba.get_num_threads()
         if left > 0:
             p.select(self.s, self.r, self.H, gap)
         try:
@@ -333,8 +341,9 @@ class System:
 
     @staticmethod
     def _sample_rows(nsteps: int, sample_every: int) -> int:
-        """Rows of a run's sample buffer: room for all its samples (a chunk that fills the
-        buffer returns before its next step, and the run goes on with the buffer emptied)."""
+        """Rows of a run's sample buffer, at least one: room for all its samples. (Were it
+        smaller, a chunk that fills it would return before its next sampled step, and the run go
+        on with the buffer emptied.)"""
         return max(nsteps // sample_every + 2 if sample_every > 0 else 0, 1)
 
     def measure(self) -> dict:

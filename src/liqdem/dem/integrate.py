@@ -92,7 +92,7 @@ def _largest(d, i0, i1):
 def _drift(s, u, Hinv, Hn, dt, s_ref, s_near, i0, i1, d_ref, d_near):
     """s <- s + H_old^-1 u dt for particles i0 <= i < i1; return the largest squared fluctuation
     displacements |H_new (s - s_ref)|^2 and |H_new (s - s_near)|^2 among them (``d_ref``,
-    ``d_near``: scratch of n entries for each particle's).
+    ``d_near``: scratch arrays of n entries that receive each particle's).
 
     The update loop has no reduction and takes the arrays flattened (stride 3), so it is SIMD
     code; the maxima follow in a second loop. About 2.5 times faster than one scalar loop that
