@@ -171,6 +171,8 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs
     dt = clock[1]
     nsamp = 0
     cap = samples.shape[0]
+    d_ref = np.empty(s.shape[0])  # the integrator's scratch, once per chunk
+    d_near = np.empty(s.shape[0])
     control_reads_sums = False
     for k in range(3):
         if ctrl[C_MODE + k] != STRAIN:
@@ -216,10 +218,10 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs
         advance_cell(H, L, dt)
         if chunks is None:
             disp2, near2 = leapfrog_two_references(s, u, w, force, torque, inv_m, inv_I, Hinv, H, dt,
-                                                   damping, s_ref, s_near)
+                                                   damping, s_ref, s_near, d_ref, d_near)
         else:
             disp2, near2 = leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, H, dt,
-                                             damping, s_ref, s_near)
+                                             damping, s_ref, s_near, d_ref, d_near)
         clock[0] = t + dt
         clock[2] += 1.0
         if not list_is_valid(disp2, H, H_ref_inv, skin, rmax):

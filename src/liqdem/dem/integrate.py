@@ -125,22 +125,26 @@ def leapfrog(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref)
     """Advance velocities and reduced positions by one step; return the largest squared
     fluctuation displacement since the reference positions ``s_ref``. ``inv_m``, ``inv_I``: per
     particle (n), or per component (3 n, see :func:`per_component`: what the engine passes)."""
+    n = s.shape[0]
     return leapfrog_two_references(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref,
-                                   s_ref)[0]
+                                   s_ref, np.empty(n), np.empty(n))[0]
 
 
 @jit
-def leapfrog_two_references(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref, s_near):
+def leapfrog_two_references(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref, s_near,
+                            d_ref, d_near):
     """:func:`leapfrog`, returning the largest squared fluctuation displacements since two
-    references: ``s_ref`` (the pair list's build) and ``s_near`` (the working list's selection)."""
+    references: ``s_ref`` (the pair list's build) and ``s_near`` (the working list's selection).
+    ``d_ref``, ``d_near``: scratch of n entries each (the time-step loop allocates them once)."""
     n = s.shape[0]
     _kick(u, force, per_component(inv_m, n), dt, damping, 0, n)
     _kick(w, torque, per_component(inv_I, n), dt, damping, 0, n)
-    return _drift(s, u, Hinv, Hn, dt, s_ref, s_near, 0, n, np.empty(n), np.empty(n))
+    return _drift(s, u, Hinv, Hn, dt, s_ref, s_near, 0, n, d_ref, d_near)
 
 
 @jit(parallel=True)
-def leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref, s_near):
+def leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, damping, s_ref, s_near,
+                      d_ref, d_near):
     """:func:`leapfrog_two_references` on all threads (each particle is independent: same results)."""
     n = s.shape[0]
     nblocks = (n + BLOCK - 1) // BLOCK
@@ -148,8 +152,6 @@ def leapfrog_parallel(s, u, w, force, torque, inv_m, inv_I, Hinv, Hn, dt, dampin
     block_near = np.zeros(nblocks)
     inv_m3 = per_component(inv_m, n)
     inv_I3 = per_component(inv_I, n)
-    d_ref = np.empty(n)
-    d_near = np.empty(n)
     for b in numba.prange(nblocks):
         i0 = b * BLOCK
         i1 = min(n, i0 + BLOCK)
