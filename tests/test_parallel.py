@@ -59,7 +59,8 @@ def test_parallel_kernels_match_the_serial_ones(n):
 @numba.njit
 def _gather_both(s, u, w, r, pi, pj, shift, hist_one, hist_two, npairs, g):
     """Both gathers of the contact loops over every block: (number of touching pairs, number of
-    blocks whose touching pairs, indices or buffered inputs differ)."""
+    blocks whose touching pairs, indices or buffered inputs differ). The row arrays come
+    flattened, as the contact loops hand them to the gathers."""
     buf_one = np.zeros(contact.N_BUFFER_ROWS * contact.BUFFER_STRIDE)
     buf_two = np.zeros(contact.N_BUFFER_ROWS * contact.BUFFER_STRIDE)
     idx_one = np.zeros(PAIR_BLOCK, dtype=np.uint64)
@@ -96,7 +97,8 @@ def test_the_two_gathers_agree_bit_for_bit():
     H = sysm.H * 1.01
     g = np.concatenate([H.ravel(), sysm.L.ravel()])
     one, two = p.hist.copy(), p.hist.copy()
-    touching, differ = _gather_both(sysm.s, sysm.u, sysm.w, sysm.r, p.pi, p.pj, p.shift, one, two,
+    flat = [a.reshape(-1) for a in (sysm.s, sysm.u, sysm.w, p.shift, one, two)]  # views
+    touching, differ = _gather_both(*flat[:3], sysm.r, p.pi, p.pj, flat[3], flat[4], flat[5],
                                     p.count, tuple(g))
     assert differ == 0
     assert 0 < touching < had.sum()

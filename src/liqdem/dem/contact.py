@@ -345,44 +345,53 @@ TWO_PASS_GATHER = 6000
 
 @jit(inline="always")
 def _at(row, q):
-    """Index of entry q of a buffer row."""
-    return row * BUFFER_STRIDE + q
+    """Index of entry q of a buffer row, unsigned (no negative-index wraparound code per access)."""
+    return _index(row * BUFFER_STRIDE) + _index(q)
 
 
 @jit(inline="always")
 def _branch(p, s, pi, pj, shift, g):
     """(i, j, d) of pair ``p`` as unsigned indices and the branch vector, from the cell ``g``
-    (:func:`liqdem.dem.neighbours.branch_vector` with H in a tuple)."""
+    (:func:`liqdem.dem.neighbours.branch_vector` with H in a tuple; ``s`` and ``shift``
+    flattened)."""
     i = _index(pi[p])
     j = _index(pj[p])
-    a0 = s[j, 0] + shift[p, 0] - s[i, 0]
-    a1 = s[j, 1] + shift[p, 1] - s[i, 1]
-    a2 = s[j, 2] + shift[p, 2] - s[i, 2]
+    ki = _index(3) * i
+    kj = _index(3) * j
+    kp = _index(3) * p
+    a0 = s[kj] + shift[kp] - s[ki]
+    a1 = s[kj + _index(1)] + shift[kp + _index(1)] - s[ki + _index(1)]
+    a2 = s[kj + _index(2)] + shift[kp + _index(2)] - s[ki + _index(2)]
     return (i, j, g[0] * a0 + g[1] * a1 + g[2] * a2, g[3] * a0 + g[4] * a1 + g[5] * a2,
             g[6] * a0 + g[7] * a1 + g[8] * a2)
 
 
 @jit(inline="always")
 def _lose_history(p, hist):
-    """Pair ``p`` is apart: its history, if it has one, goes."""
-    if hist[p, H_N] != 0.0 or hist[p, H_N + 1] != 0.0 or hist[p, H_N + 2] != 0.0:
+    """Pair ``p`` is apart: its history (``hist`` flattened), if it has one, goes."""
+    h = _index(HISTORY) * p
+    if hist[h + H_N] != 0.0 or hist[h + H_N + 1] != 0.0 or hist[h + H_N + 2] != 0.0:
         for c in range(HISTORY):
-            hist[p, c] = 0.0
+            hist[h + c] = 0.0
 
 
 @jit(inline="always")
 def _load_contact(q, p, i, j, d0, d1, d2, u, w, r, hist, g, buf):
-    """The inputs of contact ``p`` (particles i, j, branch vector d) besides d into buffer column q."""
-    buf[_at(B_DV, q)] = u[j, 0] - u[i, 0] + g[9] * d0 + g[10] * d1 + g[11] * d2
-    buf[_at(B_DV + 1, q)] = u[j, 1] - u[i, 1] + g[12] * d0 + g[13] * d1 + g[14] * d2
-    buf[_at(B_DV + 2, q)] = u[j, 2] - u[i, 2] + g[15] * d0 + g[16] * d1 + g[17] * d2
+    """The inputs of contact ``p`` (particles i, j, branch vector d) besides d into buffer column q
+    (``u``, ``w``, ``hist`` flattened)."""
+    ki = _index(3) * i
+    kj = _index(3) * j
+    buf[_at(B_DV, q)] = u[kj] - u[ki] + g[9] * d0 + g[10] * d1 + g[11] * d2
+    buf[_at(B_DV + 1, q)] = u[kj + _index(1)] - u[ki + _index(1)] + g[12] * d0 + g[13] * d1 + g[14] * d2
+    buf[_at(B_DV + 2, q)] = u[kj + _index(2)] - u[ki + _index(2)] + g[15] * d0 + g[16] * d1 + g[17] * d2
     for k in range(3):
-        buf[_at(B_WI + k, q)] = w[i, k]
-        buf[_at(B_WJ + k, q)] = w[j, k]
+        buf[_at(B_WI + k, q)] = w[ki + _index(k)]
+        buf[_at(B_WJ + k, q)] = w[kj + _index(k)]
     buf[_at(B_RI, q)] = r[i]
     buf[_at(B_RJ, q)] = r[j]
+    h = _index(HISTORY) * p
     for c in range(HISTORY):
-        buf[_at(B_H + c, q)] = hist[p, c]
+        buf[_at(B_H + c, q)] = hist[h + _index(c)]
 
 
 @jit(inline="always")
@@ -390,11 +399,12 @@ def _gather_one_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
     """The gather step on pairs p0 <= p < p1 (at most PAIR_BLOCK): the branch vector from the cell ``g``
     (H and L, row-major); each touching pair's inputs go to the next buffer column, its index to
     ``idx``; a pair that is not touching loses its history. Returns the number of touching pairs.
+    ``s``, ``u``, ``w``, ``shift`` and ``hist`` are flattened (see :func:`_block`).
 
     One pass, a branch on whether the pair touches: the faster gather while the particles' arrays
     fit the L2 cache (see :func:`_gather_two_pass`).
     """
-    nc = 0
+    nc = _index(0)
     for p in range(_index(p0), _index(p1)):  # unsigned indices: no negative-index wraparound
         i, j, d0, d1, d2 = _branch(p, s, pi, pj, shift, g)
         rsum = r[i] + r[j]
@@ -406,7 +416,7 @@ def _gather_one_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
         buf[_at(B_D + 1, nc)] = d1
         buf[_at(B_D + 2, nc)] = d2
         _load_contact(nc, p, i, j, d0, d1, d2, u, w, r, hist, g, buf)
-        nc += 1
+        nc += _index(1)
     return nc
 
 
@@ -551,24 +561,53 @@ def _add_contact_sums(acc, row, buf, q):
 
 @jit(inline="always")
 def _store_history(nc, buf, idx, hist):
+    """The buffered contacts' new histories into their rows (``hist`` flattened)."""
     for q in range(nc):
-        p = idx[q]
+        h = _index(HISTORY) * idx[q]
         for c in range(HISTORY):
-            hist[p, c] = buf[_at(B_H + c, q)]
+            hist[h + _index(c)] = buf[_at(B_H + c, q)]
 
 
 @jit(inline="always")
 def _block(p0, p1, s, u, w, r, pi, pj, shift, hist, g, law, extra, dt, buf, idx, apart):
     """Pairs p0 <= p < p1: gather, law, histories stored; returns the number of touching pairs,
     whose forces and torques the buffer then holds (the caller adds them to the particles). The
-    gather is the two-pass one from TWO_PASS_GATHER particles on (``apart``: its scratch)."""
-    if s.shape[0] >= TWO_PASS_GATHER:
+    gather is the two-pass one from TWO_PASS_GATHER particles on (``apart``: its scratch).
+
+    ``s``, ``u``, ``w``, ``shift`` and ``hist`` come flattened (:func:`_flat`): their rows are then
+    indexed with constant strides, which spares a multiplication by a row length held in a
+    register (or reloaded from the stack) at every access."""
+    if r.shape[0] >= TWO_PASS_GATHER:
         nc = _gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx, apart)
     else:
         nc = _gather_one_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx)
     _law(nc, buf, law, extra, dt)
     _store_history(nc, buf, idx, hist)
     return nc
+
+
+@jit(inline="always")
+def _load6(ff, tf, k):
+    """Force and torque of the particle at flat index k (= 3 i)."""
+    return (ff[k], ff[k + _index(1)], ff[k + _index(2)], tf[k], tf[k + _index(1)],
+            tf[k + _index(2)])
+
+
+@jit(inline="always")
+def _store6(ff, tf, k, f0, f1, f2, t0, t1, t2):
+    ff[k] = f0
+    ff[k + _index(1)] = f1
+    ff[k + _index(2)] = f2
+    tf[k] = t0
+    tf[k + _index(1)] = t1
+    tf[k + _index(2)] = t2
+
+
+@jit(inline="always")
+def _flat(s, u, w, shift, hist, force, torque):
+    """The contact loops' row arrays as flat views (C order: the same memory)."""
+    return (s.reshape(-1), u.reshape(-1), w.reshape(-1), shift.reshape(-1), hist.reshape(-1),
+            force.reshape(-1), torque.reshape(-1))
 
 
 @jit
@@ -605,21 +644,43 @@ def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, 
     buf = np.empty(N_BUFFER_ROWS * BUFFER_STRIDE)
     idx = np.empty(PAIR_BLOCK, dtype=np.uint64)
     apart = np.empty(PAIR_BLOCK, dtype=np.uint64)
+    sf, uf, wf, shf, hf, ff, tf = _flat(s, u, w, shift, hist, force, torque)
     for p0 in range(0, npairs, PAIR_BLOCK):
-        nc = _block(p0, min(npairs, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, law, extra,
+        nc = _block(p0, min(npairs, p0 + PAIR_BLOCK), sf, uf, wf, r, pi, pj, shf, hf, g, law, extra,
                     dt, buf, idx, apart)
-        for q in range(nc):
-            if with_sums:
+        if with_sums:
+            for q in range(nc):
                 _add_contact_sums(acc, 0, buf, q)
+        if nc == 0:
+            continue
+        # the force and torque on i are summed in registers while i stays the same (the pairs are
+        # sorted by i, and j > i): the same additions in the same order as through memory
+        ki = _index(3) * _index(pi[idx[0]])
+        fi0, fi1, fi2, ti0, ti1, ti2 = _load6(ff, tf, ki)
+        for q in range(nc):
             p = idx[q]
-            i = _index(pi[p])
-            j = _index(pj[p])
-            for k in range(3):
-                f = buf[_at(B_F + k, q)]
-                force[i, k] -= f
-                force[j, k] += f
-                torque[i, k] += buf[_at(B_TI + k, q)]
-                torque[j, k] += buf[_at(B_TJ + k, q)]
+            k = _index(3) * _index(pi[p])
+            if k != ki:
+                _store6(ff, tf, ki, fi0, fi1, fi2, ti0, ti1, ti2)
+                ki = k
+                fi0, fi1, fi2, ti0, ti1, ti2 = _load6(ff, tf, ki)
+            kj = _index(3) * _index(pj[p])
+            f0 = buf[_at(B_F, q)]
+            f1 = buf[_at(B_F + 1, q)]
+            f2 = buf[_at(B_F + 2, q)]
+            fi0 -= f0
+            fi1 -= f1
+            fi2 -= f2
+            ti0 += buf[_at(B_TI, q)]
+            ti1 += buf[_at(B_TI + 1, q)]
+            ti2 += buf[_at(B_TI + 2, q)]
+            ff[kj] += f0
+            ff[kj + _index(1)] += f1
+            ff[kj + _index(2)] += f2
+            tf[kj] += buf[_at(B_TJ, q)]
+            tf[kj + _index(1)] += buf[_at(B_TJ + 1, q)]
+            tf[kj + _index(2)] += buf[_at(B_TJ + 2, q)]
+        _store6(ff, tf, ki, fi0, fi1, fi2, ti0, ti1, ti2)
     if with_sums:
         for k in range(N_BLOCK_SUMS):
             sums[k] = acc[0, k]
@@ -697,31 +758,54 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
         last = start[hi]
         nf = first
         mine = np.zeros(nchunks, dtype=np.int64)  # counts[c], in no cache line of another task
+        sf, uf, wf, shf, hf, ff, tf = _flat(s, u, w, shift, hist, force, torque)
         for p0 in range(first, last, PAIR_BLOCK):
-            nc = _block(p0, min(last, p0 + PAIR_BLOCK), s, u, w, r, pi, pj, shift, hist, g, law, extra,
-                        dt, buf, idx, apart)
-            for q in range(nc):
-                if with_sums:
+            nc = _block(p0, min(last, p0 + PAIR_BLOCK), sf, uf, wf, r, pi, pj, shf, hf, g, law,
+                        extra, dt, buf, idx, apart)
+            if with_sums:
+                for q in range(nc):
                     _add_contact_sums(chunk_sums, c, buf, q)
+            if nc == 0:
+                continue
+            # i in registers while it stays the same, as in contact_loop (i is the chunk's own)
+            ki = _index(3) * _index(pi[idx[0]])
+            fi0, fi1, fi2, ti0, ti1, ti2 = _load6(ff, tf, ki)
+            for q in range(nc):
                 p = idx[q]
-                i = _index(pi[p])
+                k = _index(3) * _index(pi[p])
+                if k != ki:
+                    _store6(ff, tf, ki, fi0, fi1, fi2, ti0, ti1, ti2)
+                    ki = k
+                    fi0, fi1, fi2, ti0, ti1, ti2 = _load6(ff, tf, ki)
+                f0 = buf[_at(B_F, q)]
+                f1 = buf[_at(B_F + 1, q)]
+                f2 = buf[_at(B_F + 2, q)]
+                fi0 -= f0
+                fi1 -= f1
+                fi2 -= f2
+                ti0 += buf[_at(B_TI, q)]
+                ti1 += buf[_at(B_TI + 1, q)]
+                ti2 += buf[_at(B_TI + 2, q)]
                 j = pj[p]
-                own = lo <= j < hi
                 ju = _index(j)
-                for k in range(3):
-                    f = buf[_at(B_F + k, q)]
-                    force[i, k] -= f
-                    torque[i, k] += buf[_at(B_TI + k, q)]
-                    if own:
-                        force[ju, k] += f
-                        torque[ju, k] += buf[_at(B_TJ + k, q)]
-                    else:
-                        foreign[nf, k] = f
+                if lo <= j < hi:
+                    kj = _index(3) * ju
+                    ff[kj] += f0
+                    ff[kj + _index(1)] += f1
+                    ff[kj + _index(2)] += f2
+                    tf[kj] += buf[_at(B_TJ, q)]
+                    tf[kj + _index(1)] += buf[_at(B_TJ + 1, q)]
+                    tf[kj + _index(2)] += buf[_at(B_TJ + 2, q)]
+                else:
+                    foreign[nf, 0] = f0
+                    foreign[nf, 1] = f1
+                    foreign[nf, 2] = f2
+                    for k in range(3):
                         foreign[nf, 3 + k] = buf[_at(B_TJ + k, q)]
-                if not own:
                     foreign_j[nf] = j
                     mine[chunk_of[ju]] += 1
                     nf += 1
+            _store6(ff, tf, ki, fi0, fi1, fi2, ti0, ti1, ti2)
         nforeign[c] = nf - first
         for dest in range(nchunks):
             counts[c, dest] = mine[dest]
