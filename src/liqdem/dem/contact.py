@@ -370,9 +370,10 @@ def _branch(p, s, pi, pj, shift, g):
 def _lose_history(p, hist):
     """Pair ``p`` is apart: its history (``hist`` flattened), if it has one, goes."""
     h = _index(HISTORY) * p
-    if hist[h + H_N] != 0.0 or hist[h + H_N + 1] != 0.0 or hist[h + H_N + 2] != 0.0:
+    n = h + _index(H_N)  # unsigned throughout: a signed offset brings wraparound code
+    if hist[n] != 0.0 or hist[n + _index(1)] != 0.0 or hist[n + _index(2)] != 0.0:
         for c in range(HISTORY):
-            hist[h + c] = 0.0
+            hist[h + _index(c)] = 0.0
 
 
 @jit(inline="always")

@@ -58,8 +58,8 @@ def _displacement2(s0, s1, s2, ref, k, h):
     """|H (s - ref_i)|^2 of the new reduced position (s0, s1, s2), ``ref`` flattened (k = 3 i),
     H row-major in ``h``."""
     b0 = s0 - ref[k]
-    b1 = s1 - ref[k + 1]
-    b2 = s2 - ref[k + 2]
+    b1 = s1 - ref[k + _index(1)]
+    b2 = s2 - ref[k + _index(2)]
     dx = h[0] * b0 + h[1] * b1 + h[2] * b2
     dy = h[3] * b0 + h[4] * b1 + h[5] * b2
     dz = h[6] * b0 + h[7] * b1 + h[8] * b2
@@ -107,14 +107,16 @@ def _drift(s, u, Hinv, Hn, dt, s_ref, s_near, i0, i1, d_ref, d_near):
     rf = s_ref.reshape(-1)
     nf = s_near.reshape(-1)
     for i in range(_index(i0), _index(i1)):  # unsigned: no negative-index wraparound
-        k = _index(3) * i
-        u0, u1, u2 = uf[k], uf[k + 1], uf[k + 2]
+        k = _index(3) * i  # and unsigned offsets: k + 1 would be signed, with wraparound code
+        k1 = k + _index(1)
+        k2 = k + _index(2)
+        u0, u1, u2 = uf[k], uf[k1], uf[k2]
         s0 = sf[k] + (a00 * u0 + a01 * u1 + a02 * u2)
-        s1 = sf[k + 1] + (a10 * u0 + a11 * u1 + a12 * u2)
-        s2 = sf[k + 2] + (a20 * u0 + a21 * u1 + a22 * u2)
+        s1 = sf[k1] + (a10 * u0 + a11 * u1 + a12 * u2)
+        s2 = sf[k2] + (a20 * u0 + a21 * u1 + a22 * u2)
         sf[k] = s0
-        sf[k + 1] = s1
-        sf[k + 2] = s2
+        sf[k1] = s1
+        sf[k2] = s2
         d_ref[i] = _displacement2(s0, s1, s2, rf, k, hn)
         d_near[i] = _displacement2(s0, s1, s2, nf, k, hn)
     return _largest(d_ref, i0, i1), _largest(d_near, i0, i1)
