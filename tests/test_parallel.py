@@ -57,10 +57,11 @@ def test_parallel_kernels_match_the_serial_ones(n):
 
 
 @numba.njit
-def _gather_both(s, u, w, r, pi, pj, shift, hist_one, hist_two, npairs, g):
+def _gather_both(s, u, w, r, pi, pj, shift, hist_one, hist_two, live, touch, npairs, g):
     """Both gathers of the contact loops over every block: (number of touching pairs, number of
     blocks whose touching pairs, indices or buffered inputs differ). The row arrays come
-    flattened, as the contact loops hand them to the gathers."""
+    flattened, as the contact loops hand them to the gathers; ``live`` goes to the two-pass
+    gather, ``touch`` receives 1 for the pairs the one-pass gather found touching."""
     buf_one = np.zeros(contact.N_BUFFER_ROWS * contact.BUFFER_STRIDE)
     buf_two = np.zeros(contact.N_BUFFER_ROWS * contact.BUFFER_STRIDE)
     idx_one = np.zeros(PAIR_BLOCK, dtype=np.uint64)
@@ -71,9 +72,11 @@ def _gather_both(s, u, w, r, pi, pj, shift, hist_one, hist_two, npairs, g):
     for p0 in range(0, npairs, PAIR_BLOCK):
         p1 = min(npairs, p0 + PAIR_BLOCK)
         n1 = contact._gather_one_pass(p0, p1, s, u, w, r, pi, pj, shift, hist_one, g, buf_one, idx_one)
-        n2 = contact._gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist_two, g, buf_two, idx_two,
-                                      apart)
+        n2 = contact._gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist_two, live, g, buf_two,
+                                      idx_two, apart)
         touching += n1
+        for q in range(n1):
+            touch[idx_one[q]] = 1
         same = n1 == n2
         for q in range(min(n1, n2)):
             same = same and idx_one[q] == idx_two[q]
@@ -86,7 +89,9 @@ def _gather_both(s, u, w, r, pi, pj, shift, hist_one, hist_two, npairs, g):
 
 def test_the_two_gathers_agree_bit_for_bit():
     """The contact loops gather in one pass below TWO_PASS_GATHER particles and in two from there
-    on: the same contacts, inputs and lost histories, bit for bit."""
+    on: the same contacts, inputs and lost histories, bit for bit. The two-pass gather looks at
+    the history of a pair that is apart only where ``live`` says it may hold one (here: where it
+    does), and leaves ``live`` saying which pairs touch."""
     sysm = _packing(False, 800)
     sysm.run(200, strain_control(rate=(1e-3, -2e-3, 1e-3)))
     p = sysm.pairs
@@ -97,14 +102,30 @@ def test_the_two_gathers_agree_bit_for_bit():
     H = sysm.H * 1.01
     g = np.concatenate([H.ravel(), sysm.L.ravel()])
     one, two = p.hist.copy(), p.hist.copy()
+    live = had.astype(np.uint8)
+    touch = np.zeros(p.count, dtype=np.uint8)
     flat = [a.reshape(-1) for a in (sysm.s, sysm.u, sysm.w, p.shift, one, two)]  # views
-    touching, differ = _gather_both(*flat[:3], sysm.r, p.pi, p.pj, flat[3], flat[4], flat[5],
-                                    p.count, tuple(g))
+    touching, differ = _gather_both(*flat[:3], sysm.r, p.pi, p.pj, flat[3], flat[4], flat[5], live,
+                                    touch, p.count, tuple(g))
     assert differ == 0
     assert 0 < touching < had.sum()
     lost = had & ~np.any(one[: p.count, 7:10] != 0.0, axis=1)
     assert lost.sum() > 10
     assert np.array_equal(one, two)
+    assert np.array_equal(live, touch)
+
+
+def test_the_selection_marks_the_pairs_that_hold_a_history():
+    """The working list's ``nlive`` starts as 1 exactly where the selected pair holds a history
+    (the two-pass gather then skips the history rows of the others while they stay apart)."""
+    sysm = _packing(False, 800)
+    sysm.run(200, strain_control(rate=(1e-3, -2e-3, 1e-3)))
+    p = sysm.pairs
+    p.select(sysm.s, sysm.r, sysm.H, engine.NEAR_GAP * sysm.skin)
+    m = p.ncount
+    held = np.any(p.nhist[:m, 7:10] != 0.0, axis=1)
+    assert 0 < held.sum() < m
+    assert np.array_equal(p.nlive[:m], held.astype(np.uint8))
 
 
 @pytest.mark.parametrize("parallel", [False, True], ids=["serial", "threaded"])

@@ -422,9 +422,14 @@ def _gather_one_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx):
 
 
 @jit(inline="always")
-def _gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx, apart):
+def _gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, live, g, buf, idx, apart):
     """:func:`_gather_one_pass` in two passes, with the same results bit for bit (``apart``: scratch
-    for the indices of the pairs that do not touch).
+    for the indices of the pairs that lose their histories).
+
+    ``live[p]`` is 0 only where pair p holds no history: it is set to whether the pair touches,
+    and a pair that is apart is looked at only if it was live. A pair apart at its last step too
+    (43 % of the working pairs at 30 000 particles) then costs no load from its history row,
+    which would be a cache miss; the row is zero, so nothing changes.
 
     The first pass tests every pair and lists the touching ones without a branch (each pair is
     written to the next buffer column, and the column advances only if it touches); the second
@@ -445,8 +450,10 @@ def _gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx, apart
         buf[_at(B_D + 1, nc)] = d1
         buf[_at(B_D + 2, nc)] = d2
         apart[na] = p
+        was = live[p]
+        live[p] = touching
         nc += _index(touching)
-        na += _index(not touching)
+        na += _index(not touching) & _index(was)
     for m in range(na):
         _lose_history(apart[m], hist)
     for q in range(nc):
@@ -570,16 +577,17 @@ def _store_history(nc, buf, idx, hist):
 
 
 @jit(inline="always")
-def _block(p0, p1, s, u, w, r, pi, pj, shift, hist, g, law, extra, dt, buf, idx, apart):
+def _block(p0, p1, s, u, w, r, pi, pj, shift, hist, live, g, law, extra, dt, buf, idx, apart):
     """Pairs p0 <= p < p1: gather, law, histories stored; returns the number of touching pairs,
     whose forces and torques the buffer then holds (the caller adds them to the particles). The
-    gather is the two-pass one from TWO_PASS_GATHER particles on (``apart``: its scratch).
+    gather is the two-pass one from TWO_PASS_GATHER particles on (``apart``: its scratch;
+    ``live``: which pairs may hold a history, kept by that gather alone).
 
     ``s``, ``u``, ``w``, ``shift`` and ``hist`` come flattened (:func:`_flat`): their rows are then
     indexed with constant strides, which spares a multiplication by a row length held in a
     register (or reloaded from the stack) at every access."""
     if r.shape[0] >= TWO_PASS_GATHER:
-        nc = _gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx, apart)
+        nc = _gather_two_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, live, g, buf, idx, apart)
     else:
         nc = _gather_one_pass(p0, p1, s, u, w, r, pi, pj, shift, hist, g, buf, idx)
     _law(nc, buf, law, extra, dt)
@@ -619,21 +627,24 @@ def contact_forces(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force
     [9:12] the affine axial stiffness sums kn |d|^2 n_k^4, [12] the number of contacts,
     [13] the sum of contact force magnitudes. Serial: each pair adds to both particles.
     """
+    live = np.ones(npairs, dtype=np.uint8)  # any pair may hold a history
     if _is_linear(mat):
-        contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat), None,
-                     dt, force, torque, sums, True)
+        contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, _linear_law_tuple(mat),
+                     None, dt, force, torque, sums, True)
     else:
-        contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat),
+        contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, _linear_law_tuple(mat),
                      _extra_tuple(mat), dt, force, torque, sums, True)
 
 
 @jit
-def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force, torque, sums,
-                 with_sums):
+def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, law, extra, dt, force, torque,
+                 sums, with_sums):
     """:func:`contact_forces` with the law's parameters as tuples (:func:`law_parameters`),
     compiled for one law. ``sums`` is written only ``with_sums``: a step that needs neither the
     stress nor the stiffness (strain control between samples) skips their 14 sums per contact,
-    and the forces and histories are the same bit for bit either way."""
+    and the forces and histories are the same bit for bit either way. ``live`` (one per pair,
+    uint8): 0 only where the pair holds no history (:func:`_gather_two_pass`, which updates it;
+    all ones is always right)."""
     n = s.shape[0]
     for i in range(n):
         for k in range(3):
@@ -647,8 +658,8 @@ def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, 
     apart = np.empty(PAIR_BLOCK, dtype=np.uint64)
     sf, uf, wf, shf, hf, ff, tf = _flat(s, u, w, shift, hist, force, torque)
     for p0 in range(0, npairs, PAIR_BLOCK):
-        nc = _block(p0, min(npairs, p0 + PAIR_BLOCK), sf, uf, wf, r, pi, pj, shf, hf, g, law, extra,
-                    dt, buf, idx, apart)
+        nc = _block(p0, min(npairs, p0 + PAIR_BLOCK), sf, uf, wf, r, pi, pj, shf, hf, live, g, law,
+                    extra, dt, buf, idx, apart)
         if with_sums:
             for q in range(nc):
                 _add_contact_sums(acc, 0, buf, q)
@@ -700,14 +711,15 @@ def contact_forces_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, 
                             torque, sums, start, foreign, foreign_j, chunk_sums):
     """The same as :func:`contact_forces`, on all threads, with results independent of the
     number of threads (:func:`contact_loop_parallel`)."""
+    live = np.ones(npairs, dtype=np.uint8)
     if _is_linear(mat):
-        contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat),
-                              None, dt, force, torque, sums, True, start, foreign, foreign_j,
-                              chunk_sums)
+        contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs,
+                              _linear_law_tuple(mat), None, dt, force, torque, sums, True, start,
+                              foreign, foreign_j, chunk_sums)
     else:
-        contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, _linear_law_tuple(mat),
-                              _extra_tuple(mat), dt, force, torque, sums, True, start, foreign,
-                              foreign_j, chunk_sums)
+        contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs,
+                              _linear_law_tuple(mat), _extra_tuple(mat), dt, force, torque, sums,
+                              True, start, foreign, foreign_j, chunk_sums)
 
 
 @jit(inline="always")
@@ -717,10 +729,10 @@ def _chunk_start(c, n, nchunks):
 
 
 @jit(parallel=True)
-def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force,
-                          torque, sums, with_sums, start, foreign, foreign_j, chunk_sums):
+def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, law, extra, dt,
+                          force, torque, sums, with_sums, start, foreign, foreign_j, chunk_sums):
     """:func:`contact_forces_parallel` with the law's parameters as tuples, compiled for one law;
-    ``sums`` is written only ``with_sums`` (see :func:`contact_loop`).
+    ``sums`` is written only ``with_sums``, ``live`` as in :func:`contact_loop`.
 
     The particles are cut into :func:`parallel_chunks` fixed ranges; a chunk owns the pairs whose
     i is in its range (the pair list is sorted by i: ``start``) and the forces of its particles.
@@ -761,8 +773,8 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, ex
         mine = np.zeros(nchunks, dtype=np.int64)  # counts[c], in no cache line of another task
         sf, uf, wf, shf, hf, ff, tf = _flat(s, u, w, shift, hist, force, torque)
         for p0 in range(first, last, PAIR_BLOCK):
-            nc = _block(p0, min(last, p0 + PAIR_BLOCK), sf, uf, wf, r, pi, pj, shf, hf, g, law,
-                        extra, dt, buf, idx, apart)
+            nc = _block(p0, min(last, p0 + PAIR_BLOCK), sf, uf, wf, r, pi, pj, shf, hf, live, g,
+                        law, extra, dt, buf, idx, apart)
             if with_sums:
                 for q in range(nc):
                     _add_contact_sums(chunk_sums, c, buf, q)

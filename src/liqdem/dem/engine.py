@@ -147,7 +147,7 @@ def _control(L, ctrl, sums, vol, t, dt):
 
 
 @jit
-def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs,
+def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, live, npairs,
               s_ref, H_ref_inv, skin, rmax, law, extra, damping, ctrl, nsteps, sample_every,
               samples, force, torque, sums, chunks, s_near, H_near_inv, gap, reach_out):
     """Run up to ``nsteps`` steps; return (steps done, status, samples written).
@@ -184,12 +184,12 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, npairs
             return step, STATUS_SAMPLES_FULL, nsamp
         with_sums = control_reads_sums or sample_now or step == nsteps - 1
         if chunks is None:
-            contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt, force,
+            contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, law, extra, dt, force,
                          torque, sums, with_sums)
         else:
             start, foreign, foreign_j, chunk_sums = chunks
-            contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, law, extra, dt,
-                                  force, torque, sums, with_sums, start, foreign, foreign_j,
+            contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, law, extra,
+                                  dt, force, torque, sums, with_sums, start, foreign, foreign_j,
                                   chunk_sums)
         vol = det3(H)
         _control(L, ctrl, sums, vol, t, dt)
@@ -321,7 +321,7 @@ class System:
                 chunks = (p.nstart, p.foreign, p.foreign_j, p.chunk_sums) if self.parallel else None
                 done, status, k = run_steps(
                     self.s, self.u, self.w, self.r, inv_m3, inv_I3, self.H, self.L,
-                    self.clock, p.npi, p.npj, p.nshift, p.nhist, p.ncount, p.s_ref, p.H_ref_inv,
+                    self.clock, p.npi, p.npj, p.nshift, p.nhist, p.nlive, p.ncount, p.s_ref, p.H_ref_inv,
                     self.skin, self.rmax, law, extra, self.damping, ctrl, left, int(sample_every),
                     samples, self.force, self.torque, self.sums, chunks, p.s_near, p.H_near_inv,
                     gap, p.reach_out,
@@ -354,8 +354,8 @@ class System:
         hist = p.hist.copy()
         self._sync_material()
         contact_loop(self.s, self.u, self.w, self.r, self.H, self.L, p.pi, p.pj, p.shift,
-                     hist, p.count, *law_parameters(self.mat), 0.0, self.force, self.torque,
-                     self.sums, True)
+                     hist, np.ones(p.count, dtype=np.uint8), p.count, *law_parameters(self.mat), 0.0,
+                     self.force, self.torque, self.sums, True)
         vol = self.volume
         sig = self.sums[:9].reshape(3, 3) / vol
         sig = 0.5 * (sig + sig.T)

@@ -332,10 +332,12 @@ def carry_history(old_start, old_pj, old_shift, old_hist, new_start, new_pj, new
 
 
 @jit
-def select_near(s, r, H, pi, pj, shift, hist, count, gap, near, npi, npj, nshift, nhist, nstart):
+def select_near(s, r, H, pi, pj, shift, hist, count, gap, near, npi, npj, nshift, nhist, nlive,
+                nstart):
     """The working list: the pairs of the list whose surfaces are closer than ``gap``, in the
     list's order, with their histories (``near``: their indices in the list; ``nstart``: the
-    working list's offsets by i). A pair left out is apart and loses its history, as the contact
+    working list's offsets by i; ``nlive``: 1 where the pair holds a history, for the contact
+    loops' two-pass gather). A pair left out is apart and loses its history, as the contact
     loop would take it. Returns (count, the largest branch-vector length of the pairs left out).
     """
     n = s.shape[0]
@@ -357,6 +359,8 @@ def select_near(s, r, H, pi, pj, shift, hist, count, gap, near, npi, npj, nshift
                 nshift[m, k] = shift[p, k]
             for c in range(HISTORY):
                 nhist[m, c] = hist[p, c]
+            held = hist[p, H_N] != 0.0 or hist[p, H_N + 1] != 0.0 or hist[p, H_N + 2] != 0.0
+            nlive[m] = 1 if held else 0
             m += 1
         else:
             reach_out = max(reach_out, math.sqrt(dist2))
@@ -522,7 +526,7 @@ class PairList:
             self._allocate_near(self.capacity)
         self.ncount, self.reach_out = select_near(s, r, H, self.pi, self.pj, self.shift, self.hist, self.count,
                                                   gap, self.near, self.npi, self.npj, self.nshift, self.nhist,
-                                                  self.nstart)
+                                                  self.nlive, self.nstart)
         self.s_near[:] = s
         self.H_near_inv = inverse3(H)
         self.selections += 1
@@ -533,6 +537,7 @@ class PairList:
         self.npj = np.zeros(cap, dtype=np.int32)
         self.nshift = np.zeros((cap, 3), dtype=np.int32)
         self.nhist = np.zeros((cap, HISTORY))
+        self.nlive = np.zeros(cap, dtype=np.uint8)
 
     def write_back(self) -> None:
         """The working list's histories back into the list (the list is then current)."""
