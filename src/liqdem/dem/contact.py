@@ -597,19 +597,38 @@ def _block(p0, p1, s, u, w, r, pi, pj, shift, hist, live, g, law, extra, dt, buf
 
 @jit(inline="always")
 def _load6(ff, tf, k):
-    """Force and torque of the particle at flat index k (= 3 i)."""
+    """Force and torque of the particle at flat index k (= 3 i), as one 6-tuple."""
     return (ff[k], ff[k + _index(1)], ff[k + _index(2)], tf[k], tf[k + _index(1)],
             tf[k + _index(2)])
 
 
 @jit(inline="always")
-def _store6(ff, tf, k, f0, f1, f2, t0, t1, t2):
-    ff[k] = f0
-    ff[k + _index(1)] = f1
-    ff[k + _index(2)] = f2
-    tf[k] = t0
-    tf[k + _index(1)] = t1
-    tf[k + _index(2)] = t2
+def _store6(ff, tf, k, a):
+    ff[k] = a[0]
+    ff[k + _index(1)] = a[1]
+    ff[k + _index(2)] = a[2]
+    tf[k] = a[3]
+    tf[k + _index(1)] = a[4]
+    tf[k + _index(2)] = a[5]
+
+
+@jit(inline="always")
+def _minus_force_plus_torque_i(a, buf, q):
+    """The running sums of i (``a``: force and torque, see :func:`_load6`) after buffered
+    contact q: the force on i is -F. The contact loops' scatter keeps the sums of i in registers
+    while i stays the same: the pairs are sorted by i and j > i, so these are the same additions
+    in the same order as through memory. (The switch to a new i stays inline in each loop: as a
+    function returning the tuple from two branches it cost 25 % of the serial loop.)"""
+    return (a[0] - buf[_at(B_F, q)], a[1] - buf[_at(B_F + 1, q)], a[2] - buf[_at(B_F + 2, q)],
+            a[3] + buf[_at(B_TI, q)], a[4] + buf[_at(B_TI + 1, q)], a[5] + buf[_at(B_TI + 2, q)])
+
+
+@jit(inline="always")
+def _add_to_j(ff, tf, kj, buf, q):
+    """Buffered contact q's force and torque on j, added at flat index kj (= 3 j)."""
+    for k in range(3):
+        ff[kj + _index(k)] += buf[_at(B_F + k, q)]
+        tf[kj + _index(k)] += buf[_at(B_TJ + k, q)]
 
 
 @jit(inline="always")
@@ -665,34 +684,18 @@ def contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, law, extra
                 _add_contact_sums(acc, 0, buf, q)
         if nc == 0:
             continue
-        # the force and torque on i are summed in registers while i stays the same (the pairs are
-        # sorted by i, and j > i): the same additions in the same order as through memory
-        ki = _index(3) * _index(pi[idx[0]])
-        fi0, fi1, fi2, ti0, ti1, ti2 = _load6(ff, tf, ki)
+        ki = _index(3) * _index(pi[idx[0]])  # i's sums in registers (_minus_force_plus_torque_i)
+        a = _load6(ff, tf, ki)
         for q in range(nc):
             p = idx[q]
             k = _index(3) * _index(pi[p])
             if k != ki:
-                _store6(ff, tf, ki, fi0, fi1, fi2, ti0, ti1, ti2)
+                _store6(ff, tf, ki, a)
                 ki = k
-                fi0, fi1, fi2, ti0, ti1, ti2 = _load6(ff, tf, ki)
-            kj = _index(3) * _index(pj[p])
-            f0 = buf[_at(B_F, q)]
-            f1 = buf[_at(B_F + 1, q)]
-            f2 = buf[_at(B_F + 2, q)]
-            fi0 -= f0
-            fi1 -= f1
-            fi2 -= f2
-            ti0 += buf[_at(B_TI, q)]
-            ti1 += buf[_at(B_TI + 1, q)]
-            ti2 += buf[_at(B_TI + 2, q)]
-            ff[kj] += f0
-            ff[kj + _index(1)] += f1
-            ff[kj + _index(2)] += f2
-            tf[kj] += buf[_at(B_TJ, q)]
-            tf[kj + _index(1)] += buf[_at(B_TJ + 1, q)]
-            tf[kj + _index(2)] += buf[_at(B_TJ + 2, q)]
-        _store6(ff, tf, ki, fi0, fi1, fi2, ti0, ti1, ti2)
+                a = _load6(ff, tf, ki)
+            a = _minus_force_plus_torque_i(a, buf, q)
+            _add_to_j(ff, tf, _index(3) * _index(pj[p]), buf, q)
+        _store6(ff, tf, ki, a)
     if with_sums:
         for k in range(N_BLOCK_SUMS):
             sums[k] = acc[0, k]
@@ -728,6 +731,12 @@ def _chunk_start(c, n, nchunks):
     return (c * n + nchunks - 1) // nchunks
 
 
+@jit(inline="always")
+def _chunk_of(j, n, nchunks):
+    """The chunk of particle j: the c with _chunk_start(c) <= j < _chunk_start(c + 1)."""
+    return (j * nchunks) // n
+
+
 @jit(parallel=True)
 def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, law, extra, dt,
                           force, torque, sums, with_sums, start, foreign, foreign_j, chunk_sums):
@@ -749,10 +758,6 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, l
     g = _geometry_tuple(H, L)
     nchunks = parallel_chunks(n)
     nforeign = np.zeros(nchunks, dtype=np.int64)
-    chunk_of = np.empty(n, dtype=np.int64)
-    for c in numba.prange(nchunks):
-        for i in range(_chunk_start(c, n, nchunks), _chunk_start(c + 1, n, nchunks)):
-            chunk_of[i] = c
     # counts[src, c]: the foreign contributions of chunk src to the particles of chunk c
     counts = np.empty((nchunks, nchunks), dtype=np.int64)
     for c in numba.prange(nchunks):
@@ -780,45 +785,27 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, l
                     _add_contact_sums(chunk_sums, c, buf, q)
             if nc == 0:
                 continue
-            # i in registers while it stays the same, as in contact_loop (i is the chunk's own)
-            ki = _index(3) * _index(pi[idx[0]])
-            fi0, fi1, fi2, ti0, ti1, ti2 = _load6(ff, tf, ki)
+            ki = _index(3) * _index(pi[idx[0]])  # i (the chunk's own) as in contact_loop
+            a = _load6(ff, tf, ki)
             for q in range(nc):
                 p = idx[q]
                 k = _index(3) * _index(pi[p])
                 if k != ki:
-                    _store6(ff, tf, ki, fi0, fi1, fi2, ti0, ti1, ti2)
+                    _store6(ff, tf, ki, a)
                     ki = k
-                    fi0, fi1, fi2, ti0, ti1, ti2 = _load6(ff, tf, ki)
-                f0 = buf[_at(B_F, q)]
-                f1 = buf[_at(B_F + 1, q)]
-                f2 = buf[_at(B_F + 2, q)]
-                fi0 -= f0
-                fi1 -= f1
-                fi2 -= f2
-                ti0 += buf[_at(B_TI, q)]
-                ti1 += buf[_at(B_TI + 1, q)]
-                ti2 += buf[_at(B_TI + 2, q)]
+                    a = _load6(ff, tf, ki)
+                a = _minus_force_plus_torque_i(a, buf, q)
                 j = pj[p]
-                ju = _index(j)
                 if lo <= j < hi:
-                    kj = _index(3) * ju
-                    ff[kj] += f0
-                    ff[kj + _index(1)] += f1
-                    ff[kj + _index(2)] += f2
-                    tf[kj] += buf[_at(B_TJ, q)]
-                    tf[kj + _index(1)] += buf[_at(B_TJ + 1, q)]
-                    tf[kj + _index(2)] += buf[_at(B_TJ + 2, q)]
+                    _add_to_j(ff, tf, _index(3) * _index(j), buf, q)
                 else:
-                    foreign[nf, 0] = f0
-                    foreign[nf, 1] = f1
-                    foreign[nf, 2] = f2
                     for k in range(3):
+                        foreign[nf, k] = buf[_at(B_F + k, q)]
                         foreign[nf, 3 + k] = buf[_at(B_TJ + k, q)]
                     foreign_j[nf] = j
-                    mine[chunk_of[ju]] += 1
+                    mine[_chunk_of(j, n, nchunks)] += 1
                     nf += 1
-            _store6(ff, tf, ki, fi0, fi1, fi2, ti0, ti1, ti2)
+            _store6(ff, tf, ki, a)
         nforeign[c] = nf - first
         for dest in range(nchunks):
             counts[c, dest] = mine[dest]
@@ -837,7 +824,7 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, l
     for src in numba.prange(nchunks):
         first = start[_chunk_start(src, n, nchunks)]
         for e in range(first, first + nforeign[src]):
-            c = chunk_of[_index(foreign_j[e])]
+            c = _chunk_of(foreign_j[e], n, nchunks)
             order[fill[src, c]] = e
             fill[src, c] += 1
     for c in numba.prange(nchunks):

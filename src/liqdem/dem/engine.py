@@ -166,7 +166,8 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, live, 
     read them: every step under stress or fluid control, the sampled steps and the last of the
     ``nsteps``, so that ``sums`` is that of the last step when the chunk completes its ``nsteps``
     (:meth:`System.run`: when the run returns). The forces and histories are the same bit for bit
-    either way.
+    either way. ``live``: the working list's flags of the pairs that may hold a history
+    (:func:`liqdem.dem.contact.contact_loop`).
     """
     dt = clock[1]
     nsamp = 0
@@ -321,10 +322,10 @@ class System:
                 chunks = (p.nstart, p.foreign, p.foreign_j, p.chunk_sums) if self.parallel else None
                 done, status, k = run_steps(
                     self.s, self.u, self.w, self.r, inv_m3, inv_I3, self.H, self.L,
-                    self.clock, p.npi, p.npj, p.nshift, p.nhist, p.nlive, p.ncount, p.s_ref, p.H_ref_inv,
-                    self.skin, self.rmax, law, extra, self.damping, ctrl, left, int(sample_every),
-                    samples, self.force, self.torque, self.sums, chunks, p.s_near, p.H_near_inv,
-                    gap, p.reach_out,
+                    self.clock, p.npi, p.npj, p.nshift, p.nhist, p.nlive, p.ncount, p.s_ref,
+                    p.H_ref_inv, self.skin, self.rmax, law, extra, self.damping, ctrl, left,
+                    int(sample_every), samples, self.force, self.torque, self.sums, chunks,
+                    p.s_near, p.H_near_inv, gap, p.reach_out,
                 )
                 if k:
                     out.append(samples[:k].copy())
