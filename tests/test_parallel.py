@@ -10,8 +10,10 @@ from liqdem.dem import System, contact, engine, material_vector, strain_control
 from liqdem.dem.neighbours import PAIR_BLOCK
 
 # 400 particles: one chunk of the threaded contact loop; 1600: three (contributions to other
-# chunks' particles go through the grouped list of foreign contributions)
-SIZES = pytest.mark.parametrize("n", [400, 1600], ids=["one chunk", "three chunks"])
+# chunks' particles go through the grouped list of foreign contributions); 6200: twelve, in two
+# phases (contact.direct_span: the particles here are in no spatial order, so a span of one
+# chunk saves foreign contributions; the rest still go through the list)
+SIZES = pytest.mark.parametrize("n", [400, 1600, 6200], ids=["one chunk", "three chunks", "two phases"])
 
 
 def _packing(parallel: bool, n: int = 400) -> System:
@@ -29,6 +31,8 @@ def _run(parallel: bool, threads: int, n: int = 400) -> System:
     try:
         sysm = _packing(parallel, n)
         sysm.run(300, strain_control(rate=(1e-3, -2e-3, 1e-3)))
+        p = sysm.pairs
+        assert (contact.direct_span(p.pi, p.pj, p.count, n) > 0) == (n == 6200)
         return sysm
     finally:
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
@@ -54,6 +58,81 @@ def test_parallel_kernels_match_the_serial_ones(n):
     assert ms["contacts"] == mp["contacts"]
     np.testing.assert_allclose(mp["stress"], ms["stress"], rtol=1e-6, atol=1e-6 * abs(ms["stress"]).max())
     np.testing.assert_allclose(par.s, serial.s, rtol=0, atol=1e-9)
+
+
+def test_the_span_sends_the_contributions_beyond_it_and_only_those_to_the_foreign_list():
+    """Pass 1 of the threaded contact loop adds the force on j straight to j where j is at most
+    ``span`` chunks after i's, else puts it in i's chunk's list of foreign contributions; every
+    span gives the serial loop's forces, but for rounding."""
+    sysm = _packing(True, 1600)
+    sysm.run(50, strain_control(rate=(1e-3, -2e-3, 1e-3)))
+    p = sysm.pairs
+    p.select(sysm.s, sysm.r, sysm.H, engine.NEAR_GAP * sysm.skin)
+    m, n = p.ncount, sysm.n
+    nchunks = contact.parallel_chunks(n)
+    assert nchunks == 3
+    law, extra = contact.law_parameters(sysm.mat)
+
+    def forces(loop, *tail):
+        hist, force, torque = p.nhist.copy(), np.zeros((n, 3)), np.zeros((n, 3))
+        loop(sysm.s, sysm.u, sysm.w, sysm.r, sysm.H, sysm.L, p.npi, p.npj, p.nshift, hist,
+             p.nlive.copy(), m, law, extra, sysm.dt, force, torque, np.zeros(contact.N_BLOCK_SUMS),
+             True, *tail)
+        return force, torque, hist
+
+    serial_force, serial_torque, _ = forces(contact.contact_loop)
+    apart = (p.npj[:m].astype(np.int64) * nchunks) // n - (p.npi[:m].astype(np.int64) * nchunks) // n
+    scale = np.abs(serial_force).max(), np.abs(serial_torque).max()
+    for span in range(nchunks):
+        p.foreign_j[:] = -1
+        force, torque, hist = forces(contact.contact_loop_parallel, p.nstart, p.foreign,
+                                     p.foreign_j, p.chunk_sums, span)
+        np.testing.assert_allclose(force, serial_force, rtol=0, atol=1e-12 * scale[0])
+        np.testing.assert_allclose(torque, serial_torque, rtol=0, atol=1e-12 * scale[1])
+        touching = np.any(hist[:m, 7:10] != 0.0, axis=1)
+        for c in range(nchunks):  # each chunk's foreign contributions, at its own pair slots
+            lo, hi = p.nstart[-(-c * n // nchunks)], p.nstart[-(-(c + 1) * n // nchunks)]
+            mine = np.arange(lo, hi)
+            sent = mine[touching[lo:hi] & (apart[lo:hi] > span)]
+            assert np.array_equal(p.foreign_j[lo:lo + sent.size], p.npj[sent])
+            assert np.all(p.foreign_j[lo + sent.size:hi] == -1)
+        assert (np.count_nonzero(p.foreign_j != -1) > 100) == (span < nchunks - 1)
+
+
+def test_the_span_is_the_fewest_phases_that_leave_few_pairs_foreign():
+    """direct_span: the smallest span whose foreign pairs are within SPAN_TOLERANCE of the pairs
+    of those at the largest span that leaves MIN_CHUNKS_PER_PHASE chunks to a phase."""
+    n = 24 * 512  # 24 chunks: at most 4 phases of 6 (span 3)
+    nchunks = contact.parallel_chunks(n)
+    assert nchunks // contact.MIN_CHUNKS_PER_PHASE - 1 == 3
+
+    def span(apart_counts, wrapped=0):
+        """The span of a list with apart_counts[d] pairs d chunks apart, and ``wrapped`` pairs
+        from the first chunk to the last (across the cell's boundary)."""
+        pi, pj = [], []
+        for d, count in enumerate(apart_counts):
+            for k in range(count):
+                i = (k * 37) % (n - (d + 1) * 512)  # a chunk and a place in it
+                pi.append(i)
+                pj.append(min(n - 1, (i // 512 + d) * 512 + (k * 11) % 512))
+        pi += [k % 512 for k in range(wrapped)]
+        pj += [n - 1 - k % 512 for k in range(wrapped)]
+        order = np.argsort(pi, kind="stable")
+        pi, pj = np.array(pi, dtype=np.int32)[order], np.array(pj, dtype=np.int32)[order]
+        apart = (pj.astype(np.int64) * nchunks) // n - (pi.astype(np.int64) * nchunks) // n
+        assert np.array_equal(np.bincount(apart, minlength=nchunks)[: len(apart_counts)], apart_counts)
+        assert np.count_nonzero(apart == nchunks - 1) == wrapped
+        return contact.direct_span(pi, pj, pi.size, n)
+
+    assert span([1000]) == 0  # all within their chunk
+    assert span([600, 400]) == 1
+    assert span([600, 300, 100]) == 2
+    assert span([600, 300, 5]) == 1  # 0.5 % two chunks apart: not worth a phase
+    assert span([600, 300, 100, 100]) == 3
+    assert span([500, 200, 100, 100, 100]) == 3  # the most allowed: 100 stay foreign
+    assert span([600, 400], wrapped=100) == 1  # pairs across the boundary stay foreign
+    assert contact.direct_span(np.zeros(0, np.int32), np.zeros(0, np.int32), 0, n) == 0
+    assert contact.direct_span(np.array([0], np.int32), np.array([1024], np.int32), 1, 3000) == 0  # 5 chunks
 
 
 @numba.njit

@@ -709,20 +709,58 @@ def parallel_chunks(n):
 
 
 
+# the threaded contact loop's phases hold at least this many chunks each (direct_span), so that
+# a phase has work for several threads
+MIN_CHUNKS_PER_PHASE = 6
+# direct_span takes the fewest phases that leave at most this share of the pairs' contributions
+# more to the foreign list than the most phases allowed would
+SPAN_TOLERANCE = 0.01
+
+
+@jit
+def direct_span(pi, pj, npairs, n):
+    """The ``span`` of :func:`contact_loop_parallel` for a pair list sorted by i: how many chunks
+    after its own a chunk adds the forces on j to directly. The contributions to chunks farther
+    on go through the list of foreign contributions, which costs extra stores and a pass;
+    every phase (``span + 1`` in all) costs a fork and join of the threads. It is the smallest
+    span whose foreign contributions are within SPAN_TOLERANCE of the pairs of those at the
+    largest span allowed, which leaves MIN_CHUNKS_PER_PHASE chunks to each phase (0, one phase,
+    below that). A function of the pair list alone, so the results do not depend on the threads.
+    In rows (about two grain diameters thick, prepare.memory_order) the span covers the slab
+    above a particle's; what remains foreign are mostly the pairs across the cell's boundary."""
+    nchunks = parallel_chunks(n)
+    most = nchunks // MIN_CHUNKS_PER_PHASE - 1
+    if most <= 0 or npairs == 0:
+        return 0
+    at = np.zeros(most + 2, dtype=np.int64)  # at[d]: the pairs d chunks apart (the last: farther)
+    for p in range(npairs):
+        d = _chunk_of(pj[p], n, nchunks) - _chunk_of(pi[p], n, nchunks)
+        at[min(max(d, 0), most + 1)] += 1
+    beyond = np.zeros(most + 1, dtype=np.int64)  # beyond[k]: the pairs more than k chunks apart
+    beyond[most] = at[most + 1]
+    for k in range(most - 1, -1, -1):
+        beyond[k] = beyond[k + 1] + at[k + 1]
+    for k in range(most + 1):
+        if beyond[k] - beyond[most] <= SPAN_TOLERANCE * npairs:
+            return k
+    return most
+
+
 @jit
 def contact_forces_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force,
                             torque, sums, start, foreign, foreign_j, chunk_sums):
     """The same as :func:`contact_forces`, on all threads, with results independent of the
-    number of threads (:func:`contact_loop_parallel`)."""
+    number of threads (:func:`contact_loop_parallel`, with the :func:`direct_span` of the list)."""
     live = np.ones(npairs, dtype=np.uint8)
+    span = direct_span(pi, pj, npairs, s.shape[0])
     if _is_linear(mat):
         contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs,
                               _linear_law_tuple(mat), None, dt, force, torque, sums, True, start,
-                              foreign, foreign_j, chunk_sums)
+                              foreign, foreign_j, chunk_sums, span)
     else:
         contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs,
                               _linear_law_tuple(mat), _extra_tuple(mat), dt, force, torque, sums,
-                              True, start, foreign, foreign_j, chunk_sums)
+                              True, start, foreign, foreign_j, chunk_sums, span)
 
 
 @jit(inline="always")
@@ -739,76 +777,85 @@ def _chunk_of(j, n, nchunks):
 
 @jit(parallel=True)
 def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, law, extra, dt,
-                          force, torque, sums, with_sums, start, foreign, foreign_j, chunk_sums):
+                          force, torque, sums, with_sums, start, foreign, foreign_j, chunk_sums,
+                          span):
     """:func:`contact_forces_parallel` with the law's parameters as tuples, compiled for one law;
     ``sums`` is written only ``with_sums``, ``live`` as in :func:`contact_loop`.
 
     The particles are cut into :func:`parallel_chunks` fixed ranges; a chunk owns the pairs whose
-    i is in its range (the pair list is sorted by i: ``start``) and the forces of its particles.
-    Pass 1, one chunk per task: its pairs in blocks, as in :func:`contact_loop`; the force on j
-    goes straight to j when j is the chunk's own, else to the chunk's list of foreign
-    contributions (``foreign``: force and torque on j, ``foreign_j``: j; at the chunk's own pair
-    slots, at most one per pair). Then the foreign contributions are grouped by the chunk of j,
-    in source order (a counting sort: pass 1 counts them per source and destination chunk, and the
-    slots are filled one source chunk per task), and pass 2, one chunk per task, adds them to its
-    particles. Every sum is taken in an order that the thread count does not change. The pairs
-    are those of ``start`` (the list sorted by i, ``start[n] == npairs``, as the pair list keeps it).
+    i is in its range (the pair list is sorted by i: ``start``). Pass 1 takes the chunks in
+    ``span + 1`` phases, chunk c in phase ``c % (span + 1)``, the chunks of a phase one per task:
+    a chunk's pairs in blocks, as in :func:`contact_loop`, the force on j added straight to j
+    when j is in the chunk or in one of the ``span`` chunks after it (no other chunk of the phase
+    writes there), else put in the chunk's list of foreign contributions (``foreign``: force and
+    torque on j, ``foreign_j``: j; at the chunk's own pair slots, at most one per pair). Then the
+    foreign contributions are grouped by the chunk of j, in source order (a counting sort: pass 1
+    counts them per source and destination chunk, and the slots are filled one source chunk per
+    task), and pass 2, one chunk per task, adds them to its particles. Every sum is taken in an
+    order fixed by the pair list and ``span``, which the thread count does not change; ``span``
+    (:func:`direct_span`) changes the order only, by rounding. The pairs are those of ``start``
+    (the list sorted by i, ``start[n] == npairs``, as the pair list keeps it).
     """
     n = s.shape[0]
     g = _geometry_tuple(H, L)
     nchunks = parallel_chunks(n)
+    phases = min(span, nchunks - 1) + 1
     nforeign = np.zeros(nchunks, dtype=np.int64)
     # counts[src, c]: the foreign contributions of chunk src to the particles of chunk c
     counts = np.empty((nchunks, nchunks), dtype=np.int64)
     for c in numba.prange(nchunks):
-        lo = _chunk_start(c, n, nchunks)
-        hi = _chunk_start(c + 1, n, nchunks)
-        for i in range(lo, hi):
+        for i in range(_chunk_start(c, n, nchunks), _chunk_start(c + 1, n, nchunks)):
             for k in range(3):
                 force[i, k] = 0.0
                 torque[i, k] = 0.0
         for k in range(N_BLOCK_SUMS):
             chunk_sums[c, k] = 0.0
-        buf = np.empty(N_BUFFER_ROWS * BUFFER_STRIDE)
-        idx = np.empty(PAIR_BLOCK, dtype=np.uint64)
-        apart = np.empty(PAIR_BLOCK, dtype=np.uint64)
-        first = start[lo]
-        last = start[hi]
-        nf = first
-        mine = np.zeros(nchunks, dtype=np.int64)  # counts[c], in no cache line of another task
-        sf, uf, wf, shf, hf, ff, tf = _flat(s, u, w, shift, hist, force, torque)
-        for p0 in range(first, last, PAIR_BLOCK):
-            nc = _block(p0, min(last, p0 + PAIR_BLOCK), sf, uf, wf, r, pi, pj, shf, hf, live, g,
-                        law, extra, dt, buf, idx, apart)
-            if with_sums:
+    for phase in range(phases):
+        for t in numba.prange((nchunks - phase + phases - 1) // phases):
+            c = phase + t * phases
+            lo = _chunk_start(c, n, nchunks)
+            hi = _chunk_start(c + 1, n, nchunks)
+            direct = _chunk_start(min(c + phases, nchunks), n, nchunks)  # j < direct: straight to j
+            buf = np.empty(N_BUFFER_ROWS * BUFFER_STRIDE)
+            idx = np.empty(PAIR_BLOCK, dtype=np.uint64)
+            apart = np.empty(PAIR_BLOCK, dtype=np.uint64)
+            first = start[lo]
+            last = start[hi]
+            nf = first
+            mine = np.zeros(nchunks, dtype=np.int64)  # counts[c], in no cache line of another task
+            sf, uf, wf, shf, hf, ff, tf = _flat(s, u, w, shift, hist, force, torque)
+            for p0 in range(first, last, PAIR_BLOCK):
+                nc = _block(p0, min(last, p0 + PAIR_BLOCK), sf, uf, wf, r, pi, pj, shf, hf, live,
+                            g, law, extra, dt, buf, idx, apart)
+                if with_sums:
+                    for q in range(nc):
+                        _add_contact_sums(chunk_sums, c, buf, q)
+                if nc == 0:
+                    continue
+                ki = _index(3) * _index(pi[idx[0]])  # i (the chunk's own) as in contact_loop
+                a = _load6(ff, tf, ki)
                 for q in range(nc):
-                    _add_contact_sums(chunk_sums, c, buf, q)
-            if nc == 0:
-                continue
-            ki = _index(3) * _index(pi[idx[0]])  # i (the chunk's own) as in contact_loop
-            a = _load6(ff, tf, ki)
-            for q in range(nc):
-                p = idx[q]
-                k = _index(3) * _index(pi[p])
-                if k != ki:
-                    _store6(ff, tf, ki, a)
-                    ki = k
-                    a = _load6(ff, tf, ki)
-                a = _minus_force_plus_torque_i(a, buf, q)
-                j = pj[p]
-                if lo <= j < hi:
-                    _add_to_j(ff, tf, _index(3) * _index(j), buf, q)
-                else:
-                    for k in range(3):
-                        foreign[nf, k] = buf[_at(B_F + k, q)]
-                        foreign[nf, 3 + k] = buf[_at(B_TJ + k, q)]
-                    foreign_j[nf] = j
-                    mine[_chunk_of(j, n, nchunks)] += 1
-                    nf += 1
-            _store6(ff, tf, ki, a)
-        nforeign[c] = nf - first
-        for dest in range(nchunks):
-            counts[c, dest] = mine[dest]
+                    p = idx[q]
+                    k = _index(3) * _index(pi[p])
+                    if k != ki:
+                        _store6(ff, tf, ki, a)
+                        ki = k
+                        a = _load6(ff, tf, ki)
+                    a = _minus_force_plus_torque_i(a, buf, q)
+                    j = pj[p]
+                    if j < direct:  # j > i >= lo
+                        _add_to_j(ff, tf, _index(3) * _index(j), buf, q)
+                    else:
+                        for k in range(3):
+                            foreign[nf, k] = buf[_at(B_F + k, q)]
+                            foreign[nf, 3 + k] = buf[_at(B_TJ + k, q)]
+                        foreign_j[nf] = j
+                        mine[_chunk_of(j, n, nchunks)] += 1
+                        nf += 1
+                _store6(ff, tf, ki, a)
+            nforeign[c] = nf - first
+            for dest in range(nchunks):
+                counts[c, dest] = mine[dest]
     # the foreign contributions grouped by the chunk of j, each group in source order: a counting
     # sort whose counts came with pass 1; the slots of (src, c) follow those of (src - 1, c)
     group = np.empty(nchunks + 1, dtype=np.int64)

@@ -27,6 +27,7 @@ from .contact import (
     complete_material,
     contact_loop,
     contact_loop_parallel,
+    direct_span,
     law_parameters,
 )
 from .integrate import leapfrog_parallel, leapfrog_two_references, mean_resultant
@@ -157,8 +158,8 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, live, 
 
     ``clock`` = [t, dt, step counter]; a sample row is written every ``sample_every`` steps of the
     global counter (SAMPLE_FIELDS). ``chunks`` is None for the serial kernels, else the threaded
-    kernels' arrays (start, foreign, foreign_j, chunk_sums); their results do not depend on the
-    number of threads (they differ from the serial ones by rounding only). Numba prunes the
+    kernels' arrays and span (start, foreign, foreign_j, chunk_sums, span); their results do not
+    depend on the number of threads (they differ from the serial ones by rounding only). Numba prunes the
     branch on ``chunks is None`` when it compiles the chunk, so a serial run does not compile the
     threaded kernels (about 40 % of the compile time).
 
@@ -188,10 +189,10 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, live, 
             contact_loop(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, law, extra, dt, force,
                          torque, sums, with_sums)
         else:
-            start, foreign, foreign_j, chunk_sums = chunks
+            start, foreign, foreign_j, chunk_sums, span = chunks
             contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, law, extra,
                                   dt, force, torque, sums, with_sums, start, foreign, foreign_j,
-                                  chunk_sums)
+                                  chunk_sums, span)
         vol = det3(H)
         _control(L, ctrl, sums, vol, t, dt)
         if sample_now:
@@ -319,7 +320,10 @@ class System:
             while left > 0:
                 # the contact loops take the working list (the pairs closer than gap, in the
                 # list's order: the same contacts, summed in the same order, as the whole list)
-                chunks = (p.nstart, p.foreign, p.foreign_j, p.chunk_sums) if self.parallel else None
+                chunks = None
+                if self.parallel:  # the threaded loop's span is one of the working list
+                    span = direct_span(p.npi, p.npj, p.ncount, self.n)
+                    chunks = (p.nstart, p.foreign, p.foreign_j, p.chunk_sums, span)
                 done, status, k = run_steps(
                     self.s, self.u, self.w, self.r, inv_m3, inv_I3, self.H, self.L,
                     self.clock, p.npi, p.npj, p.nshift, p.nhist, p.nlive, p.ncount, p.s_ref,
