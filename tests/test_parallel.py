@@ -300,3 +300,21 @@ def test_a_full_sample_buffer_loses_and_repeats_no_step(monkeypatch):
         assert np.array_equal(getattr(cramped, name), getattr(roomy, name)), name
     assert np.array_equal(cramped.pairs.hist[: cramped.pairs.count],
                           roomy.pairs.hist[: roomy.pairs.count])
+
+
+def test_a_serial_run_takes_one_thread_and_a_threaded_one_those_configured():
+    """numerics.parallel false: one thread for all of the core (the neighbour search is threaded
+    in either case); true: numerics.threads, 0 for all cores."""
+    from liqdem.config import load
+    from liqdem.protocols.prepare import configure_threads
+
+    cores = numba.config.NUMBA_NUM_THREADS
+    try:
+        configure_threads(load(None, {"numerics.parallel": False, "numerics.threads": 0}))
+        assert numba.get_num_threads() == 1
+        configure_threads(load(None, {"numerics.parallel": True, "numerics.threads": 0}))
+        assert numba.get_num_threads() == cores
+        configure_threads(load(None, {"numerics.parallel": True, "numerics.threads": 1}))
+        assert numba.get_num_threads() == 1
+    finally:
+        numba.set_num_threads(cores)

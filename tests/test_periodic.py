@@ -191,6 +191,102 @@ def test_build_pairs_with_a_wide_grading_matches_brute_force(name):
         assert any(min(r[p[0]], r[p[1]]) > rs for p in large)  # and of two large grains
 
 
+# Several tasks of the neighbour search (SEARCH_CHUNK particles each): the lists the tasks write
+# at their shares are moved together in task order. Solid fraction about 0.3: one or two pairs each.
+def _tasks_packing(rng, wide):
+    from liqdem.dem.neighbours import SEARCH_CHUNK
+
+    n = 3 * SEARCH_CHUNK + 100  # three tasks
+    if wide:
+        s, r = _wide_packing(rng, n, (2.5, 4.0))
+    else:
+        s, r = _packing(rng, n, None)
+    side = (np.sum(4 / 3 * np.pi * r**3) / 0.3) ** (1 / 3)
+    H = side * np.array([[1.0, 0.3, 0.0], [0.0, 1.0, -0.2], [0.0, 0.0, 1.0]])
+    return s, r, H
+
+
+@pytest.mark.parametrize("wide", [False, True], ids=["narrow", "wide grading"])
+def test_build_pairs_in_several_tasks_matches_brute_force_on_any_threads(wide):
+    import numba
+
+    from liqdem.dem.neighbours import SEARCH_CHUNK, build_pairs
+
+    s, r, H = _tasks_packing(np.random.default_rng(5), wide)
+    n = s.shape[0]
+    assert n // SEARCH_CHUNK == 3
+    want = _assert_list_is_brute_force(s, r, H)
+    assert len(want) > n // 2
+    lists = []
+    for threads in (1, numba.config.NUMBA_NUM_THREADS):
+        numba.set_num_threads(threads)
+        try:
+            cap = 16 * n
+            pi, pj = np.full(cap, -1, np.int32), np.full(cap, -1, np.int32)
+            shift, start = np.full((cap, 3), -1, np.int32), np.full(n + 1, -1, np.int64)
+            count = build_pairs(s, r, H, SKIN, pi, pj, shift, start)
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        assert count == len(want)
+        lists.append((pi[:count], pj[:count], shift[:count], start))
+    for a, b in zip(*lists, strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_a_task_out_of_room_makes_the_build_overflow():
+    """Each task of the search has a share of the capacity; one that runs out makes the build
+    report an overflow (and the list grow), even if the capacity would hold every pair."""
+    from liqdem.dem.neighbours import BUILD_OVERFLOW, build_pairs
+
+    s, r, H = _tasks_packing(np.random.default_rng(6), False)
+    n = s.shape[0]
+    need = len(brute_set(s, r, H, SKIN))
+    arrays = (np.zeros(need, np.int32), np.zeros(need, np.int32), np.zeros((need, 3), np.int32))
+    assert build_pairs(s, r, H, SKIN, *arrays, np.zeros(n + 1, np.int64)) == BUILD_OVERFLOW
+    pl = PairList(n, capacity=need)
+    pl.rebuild(s, r, H, SKIN)
+    assert pl.capacity > need
+    assert pair_set(pl.pi, pl.pj, pl.shift, pl.count) == brute_set(s, r, H, SKIN)
+
+
+def test_a_rebuild_into_the_arrays_of_an_older_list_leaves_nothing_of_it():
+    """A rebuild writes the new list into the arrays of the list before the last one, where
+    they are large enough: a pair gets the history carried from the list before, or zero,
+    whatever those arrays held."""
+    n, H = CELLS["cube"]
+    rng = np.random.default_rng(9)
+    s0, r = _packing(rng, n, H)
+    other = rng.random((n, 3))  # another packing: some of its pairs are those of s0
+    pl = PairList(n)
+
+    def histories():
+        return {pair: pl.hist[k].copy() for k, pair in enumerate(
+            (int(pl.pi[k]), int(pl.pj[k]), *map(int, pl.shift[k])) for k in range(pl.count))}
+
+    pl.rebuild(s0.copy(), r, H, SKIN)
+    first = pl.hist
+    pl.hist[: pl.count] = rng.uniform(1.0, 2.0, (pl.count, pl.hist.shape[1]))  # every pair touched
+    pl.hist[pl.count:] = 7.0
+    pl.rebuild(other.copy(), r, H, SKIN)
+    before = histories()
+    assert 0 < sum(np.any(h != 0.0) for h in before.values()) < len(before)
+    pl.rebuild(s0.copy(), r, H, SKIN)  # back, into the first list's arrays
+    assert pl.hist is first
+    now = histories()
+    assert set(now) == brute_set(s0, r, H, SKIN)
+    zero = np.zeros(pl.hist.shape[1])
+    for pair, h in now.items():
+        assert np.array_equal(h, before.get(pair, zero)), pair
+    assert sum(pair not in before for pair in now) > 10  # pairs new to the list, at zero
+    # after an empty list the rebuild carries nothing and zeroes what its arrays held
+    pl.hist[: pl.count] = 5.0
+    pl.rebuild(other.copy(), np.full(n, 1e-6 * R), H, 1e-6 * R)
+    assert pl.count == 0
+    pl.rebuild(s0.copy(), r, H, SKIN)
+    assert pl.hist is first
+    assert pl.count > 0 and np.all(pl.hist[: pl.count] == 0.0)
+
+
 def test_bin_layout_of_the_cases():
     """The cases above do exercise one, two and three bins along an axis (the bins the search
     takes for the cases' first packings)."""

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from ._jit import jit
@@ -35,6 +36,8 @@ PAIR_BLOCK = 256  # pairs per block of the contact loops' gather, law and scatte
 # the threaded contact loop cuts the particles into fixed chunks of about this many (at most MAX_CHUNKS)
 PARTICLES_PER_CHUNK = 512
 MAX_CHUNKS = 256
+# the neighbour search takes the particles in tasks of about this many (build_pairs)
+SEARCH_CHUNK = 2048
 
 BUILD_OK = 0
 BUILD_OVERFLOW = -1
@@ -83,11 +86,12 @@ def wrap_positions(s, pi, pj, shift, npairs):
 @jit
 def _bin_counts(widths, cutoff, n):
     nb = np.empty(3, dtype=np.int64)
-    for k in range(3):
-        nb[k] = max(1, int(widths[k] / cutoff))
-    # a dilute gas in a large cell needs no more bins than a few per particle
+    # a dilute gas in a large cell needs no more bins than a few per particle (the product in
+    # floating point: tiny grains in a large cell would overflow it in integers)
     limit = max(27, 4 * n)
-    while nb[0] * nb[1] * nb[2] > limit:
+    for k in range(3):
+        nb[k] = max(1, int(min(widths[k] / cutoff, limit)))
+    while float(nb[0]) * float(nb[1]) * float(nb[2]) > limit:
         k = 0
         if nb[1] > nb[k]:
             k = 1
@@ -206,7 +210,30 @@ def _search_from(g, m0, m1, m2, large, rs, s, r, H, skin, nb, pbin, counts, memb
     return count
 
 
-@jit
+@jit(inline="always")
+def _search_range(c, nchunks, n):
+    """The particles [lo, hi) of task c of the neighbour search."""
+    return c * n // nchunks, (c + 1) * n // nchunks
+
+
+@jit(inline="always")
+def _compact(counts, share, arrays_3, arrays_1a, arrays_1b):
+    """Move the rows each task wrote at its share (task c: from row c share on) together, in
+    task order; the rows move to lower rows only, so the copy runs in place. Returns the total."""
+    total = 0
+    for c in range(counts.shape[0]):
+        base = c * share
+        if total != base:
+            for q in range(counts[c]):
+                arrays_1a[total + q] = arrays_1a[base + q]
+                arrays_1b[total + q] = arrays_1b[base + q]
+                for k in range(3):
+                    arrays_3[total + q, k] = arrays_3[base + q, k]
+        total += counts[c]
+    return total
+
+
+@jit(parallel=True)
 def build_pairs(s, r, H, skin, pi, pj, shift, start):
     """Fill (pi, pj, shift, start) with the pairs closer than ``skin``; return the count.
 
@@ -218,6 +245,11 @@ def build_pairs(s, r, H, skin, pi, pj, shift, start):
     bins around the first; a pair with a large particle is searched from the large one over as
     many bins as its reach needs. Either way each pair is tested with the same arithmetic, and
     the list, sorted by (i, j, n), is the same whatever the split.
+
+    Both searches run on all threads, in fixed ranges of about SEARCH_CHUNK particles: each task
+    writes its pairs at its share of the arrays (``capacity / tasks`` rows; one that runs out
+    makes the build overflow), and the shares are then moved together in task order, so the list
+    is the same as one search in particle order, whatever the number of threads.
     """
     n = s.shape[0]
     cap = pi.shape[0]
@@ -248,18 +280,31 @@ def build_pairs(s, r, H, skin, pi, pj, shift, start):
         members[fill[flat]] = i
         fill[flat] += 1
 
+    tasks = max(1, n // SEARCH_CHUNK)
+    share = cap // tasks
+    found = np.zeros(tasks, dtype=np.int64)  # per task: its pairs, or BUILD_OVERFLOW
+
     # the pairs with a large particle, found from it and kept as (lower index, higher, image)
-    big_i = np.empty(cap, dtype=np.int64)
-    big_j = np.empty(cap, dtype=np.int64)
-    big_n = np.empty((cap, 3), dtype=np.int64)
-    nbig = 0
-    for g in range(n):
-        if r[g] > rs:
-            m0, m1, m2 = _stencil(r[g] + rmax + skin, nb, widths)
-            nbig = _search_from(g, m0, m1, m2, True, rs, s, r, H, skin, nb, pbin, counts, members,
-                                big_i, big_j, big_n, nbig)
-            if nbig < 0:
-                return nbig
+    big_i = np.empty(cap, dtype=np.int32)
+    big_j = np.empty(cap, dtype=np.int32)
+    big_n = np.empty((cap, 3), dtype=np.int32)
+    for c in numba.prange(tasks):
+        lo, hi = _search_range(c, tasks, n)
+        base = c * share
+        mine = 0
+        for g in range(lo, hi):
+            if r[g] > rs:
+                m0, m1, m2 = _stencil(r[g] + rmax + skin, nb, widths)
+                mine = _search_from(g, m0, m1, m2, True, rs, s, r, H, skin, nb, pbin, counts,
+                                    members, big_i[base:base + share], big_j[base:base + share],
+                                    big_n[base:base + share], mine)
+                if mine < 0:
+                    break
+        found[c] = mine
+    for c in range(tasks):
+        if found[c] < 0:
+            return BUILD_OVERFLOW
+    nbig = _compact(found, share, big_n, big_i, big_j)
     # grouped by their lower index (a counting sort)
     big_start = np.zeros(n + 1, dtype=np.int64)
     for q in range(nbig):
@@ -272,22 +317,41 @@ def build_pairs(s, r, H, skin, pi, pj, shift, start):
         big_order[big_fill[big_i[q]]] = q
         big_fill[big_i[q]] += 1
 
-    count = 0
-    for i in range(n):
-        start[i] = count
-        first = count
-        if r[i] <= rs:
-            count = _search_from(i, 1, 1, 1, False, rs, s, r, H, skin, nb, pbin, counts, members,
-                                 pi, pj, shift, count)
-            if count < 0:
-                return count
-        for b in range(big_start[i], big_start[i + 1]):
-            if count >= cap:
-                return BUILD_OVERFLOW
-            q = big_order[b]
-            _put(pi, pj, shift, count, i, big_j[q], big_n[q, 0], big_n[q, 1], big_n[q, 2])
-            count += 1
-        _sort_block(pj, shift, first, count)
+    for c in numba.prange(tasks):
+        lo, hi = _search_range(c, tasks, n)
+        base = c * share
+        end = base + share
+        row = base  # the task's next row
+        for i in range(lo, hi):
+            start[i] = row
+            first = row
+            if r[i] <= rs:
+                row = _search_from(i, 1, 1, 1, False, rs, s, r, H, skin, nb, pbin, counts,
+                                   members, pi[:end], pj[:end], shift[:end], row)
+                if row < 0:
+                    break
+            for b in range(big_start[i], big_start[i + 1]):
+                if row >= end:
+                    row = BUILD_OVERFLOW
+                    break
+                q = big_order[b]
+                _put(pi, pj, shift, row, i, big_j[q], big_n[q, 0], big_n[q, 1], big_n[q, 2])
+                row += 1
+            if row < 0:
+                break
+            _sort_block(pj, shift, first, row)
+        found[c] = row - base if row >= 0 else BUILD_OVERFLOW
+    for c in range(tasks):
+        if found[c] < 0:
+            return BUILD_OVERFLOW
+    for c in numba.prange(tasks):  # the offsets of the rows once moved together
+        lo, hi = _search_range(c, tasks, n)
+        moved = 0  # the rows left free by the tasks before
+        for d in range(c):
+            moved += share - found[d]
+        for i in range(lo, hi):
+            start[i] -= moved
+    count = _compact(found, share, shift, pi, pj)
     start[n] = count
     return count
 
@@ -312,11 +376,12 @@ def _sort_block(pj, shift, first, count):
         shift[b + 1, 2] = s2
 
 
-@jit
+@jit(parallel=True)
 def carry_history(old_start, old_pj, old_shift, old_hist, new_start, new_pj, new_shift, new_hist):
-    """Copy each surviving pair's history from the old list to the new one (merge by key)."""
+    """Copy each surviving pair's history from the old list to the new one (merge by key, one
+    particle's pairs per task)."""
     n = new_start.shape[0] - 1
-    for i in range(n):
+    for i in numba.prange(n):
         a = old_start[i]
         a_end = old_start[i + 1]
         for b in range(new_start[i], new_start[i + 1]):
@@ -466,6 +531,8 @@ class PairList:
         self.n = n_particles
         cap = capacity or max(64, 16 * n_particles)
         self._allocate(cap)
+        self._spare = None  # the arrays of the list before, for the next rebuild
+        self._index()
         self.start = np.zeros(n_particles + 1, dtype=np.int64)
         self.count = 0
         self.s_ref = np.zeros((n_particles, 3))
@@ -491,15 +558,25 @@ class PairList:
         return self.pi.shape[0]
 
     def rebuild(self, s: np.ndarray, r: np.ndarray, H: np.ndarray, skin: float) -> None:
-        """Wrap positions, rebuild the list and carry the contact history over."""
+        """Wrap positions, rebuild the list and carry the contact history over.
+
+        The new list goes into the arrays of the list before the last one where they are of
+        the size needed (``_spare``): their memory is mapped already, where fresh arrays of this
+        size cost a page fault per 4 KiB on first touch (at 30 000 particles the history's
+        alone took about a quarter of a rebuild). Every row up to the count is written."""
         wrap_positions(s, self.pi, self.pj, self.shift, self.count)
         old = (self.start.copy(), self.pj, self.shift, self.hist)
         cap = self.capacity
         while True:
-            pi = np.zeros(cap, dtype=np.int32)
-            pj = np.zeros(cap, dtype=np.int32)
-            shift = np.zeros((cap, 3), dtype=np.int32)
-            start = np.zeros(self.n + 1, dtype=np.int64)
+            if self._spare is not None and self._spare[0].shape[0] == cap:
+                pi, pj, shift, hist = self._spare
+            else:
+                pi = np.empty(cap, dtype=np.int32)
+                pj = np.empty(cap, dtype=np.int32)
+                shift = np.empty((cap, 3), dtype=np.int32)
+                hist = np.empty((cap, HISTORY))
+            self._spare = None
+            start = np.empty(self.n + 1, dtype=np.int64)
             count = build_pairs(s, r, H, skin, pi, pj, shift, start)
             if count == BUILD_CELL_TOO_SMALL:
                 raise ValueError(
@@ -509,15 +586,19 @@ class PairList:
             if count >= 0:
                 break
             cap *= 2
-        hist = np.zeros((cap, HISTORY))
         if self.count > 0:
             carry_history(old[0], old[1], old[2], old[3], start, pj, shift, hist)
+        else:
+            hist[:count] = 0.0
+        grown = cap != self.capacity
+        self._spare = (self.pi, self.pj, self.shift, self.hist)
         self.pi, self.pj, self.shift, self.hist, self.start = pi, pj, shift, hist, start
         self.count = int(count)
         self.s_ref[:] = s
         self.H_ref_inv = inverse3(H)
         self.builds += 1
-        self._index()
+        if grown:  # else the threaded loop's work arrays stay (nothing in them outlives a step)
+            self._index()
 
     def select(self, s: np.ndarray, r: np.ndarray, H: np.ndarray, gap: float) -> None:
         """Select the working list (:func:`select_near`) for the current positions: the pairs

@@ -69,12 +69,13 @@ def consolidation_target(cfg: Config):
 
 
 def configure_threads(cfg: Config) -> None:
-    """Set the number of threads of the parallel kernels (numerics.threads; 0: all cores)."""
+    """Set the number of threads of the parallel kernels (numerics.threads; 0: all cores), and one
+    thread for a serial run (numerics.parallel false), which the neighbour search would otherwise
+    take all cores for (it is threaded in either case, with the same list)."""
     import numba
 
-    if cfg.numerics.parallel:
-        limit = numba.config.NUMBA_NUM_THREADS
-        numba.set_num_threads(min(cfg.numerics.threads or limit, limit))
+    limit = numba.config.NUMBA_NUM_THREADS
+    numba.set_num_threads(min(cfg.numerics.threads or limit, limit) if cfg.numerics.parallel else 1)
 
 
 def build_system(cfg: Config, radii: np.ndarray, H: np.ndarray, s: np.ndarray,
