@@ -92,7 +92,7 @@ class Numerics:
     friction_stage_steps: int = _f(2000, "steps run after each friction reduction before equilibrium is checked",
                                    0, None)
     parallel: bool = _f(False, "threaded kernels: results independent of the thread count (not bitwise equal "
-                               "to the serial kernels, which sum in another order)")
+                               "to the serial kernels, which sum in another order); false: one thread")
     threads: int = _f(0, "threads of the parallel kernels; 0: all cores", 0, None)
 
 
