@@ -81,6 +81,7 @@ def test_the_span_sends_the_contributions_beyond_it_and_only_those_to_the_foreig
         return force, torque, hist
 
     serial_force, serial_torque, _ = forces(contact.contact_loop)
+    # chunk distance of each pair (contact._chunk_of, on the arrays)
     apart = (p.npj[:m].astype(np.int64) * nchunks) // n - (p.npi[:m].astype(np.int64) * nchunks) // n
     scale = np.abs(serial_force).max(), np.abs(serial_torque).max()
     for span in range(nchunks):
@@ -91,7 +92,8 @@ def test_the_span_sends_the_contributions_beyond_it_and_only_those_to_the_foreig
         np.testing.assert_allclose(torque, serial_torque, rtol=0, atol=1e-12 * scale[1])
         touching = np.any(hist[:m, 7:10] != 0.0, axis=1)
         for c in range(nchunks):  # each chunk's foreign contributions, at its own pair slots
-            lo, hi = p.nstart[-(-c * n // nchunks)], p.nstart[-(-(c + 1) * n // nchunks)]
+            lo = p.nstart[contact._chunk_start(c, n, nchunks)]
+            hi = p.nstart[contact._chunk_start(c + 1, n, nchunks)]
             mine = np.arange(lo, hi)
             sent = mine[touching[lo:hi] & (apart[lo:hi] > span)]
             assert np.array_equal(p.foreign_j[lo:lo + sent.size], p.npj[sent])

@@ -746,23 +746,6 @@ def direct_span(pi, pj, npairs, n):
     return most
 
 
-@jit
-def contact_forces_parallel(s, u, w, r, H, L, pi, pj, shift, hist, npairs, mat, dt, force,
-                            torque, sums, start, foreign, foreign_j, chunk_sums):
-    """The same as :func:`contact_forces`, on all threads, with results independent of the
-    number of threads (:func:`contact_loop_parallel`, with the :func:`direct_span` of the list)."""
-    live = np.ones(npairs, dtype=np.uint8)
-    span = direct_span(pi, pj, npairs, s.shape[0])
-    if _is_linear(mat):
-        contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs,
-                              _linear_law_tuple(mat), None, dt, force, torque, sums, True, start,
-                              foreign, foreign_j, chunk_sums, span)
-    else:
-        contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs,
-                              _linear_law_tuple(mat), _extra_tuple(mat), dt, force, torque, sums,
-                              True, start, foreign, foreign_j, chunk_sums, span)
-
-
 @jit(inline="always")
 def _chunk_start(c, n, nchunks):
     """First particle of chunk c: j is in chunk floor(j nchunks / n)."""
@@ -779,7 +762,7 @@ def _chunk_of(j, n, nchunks):
 def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, law, extra, dt,
                           force, torque, sums, with_sums, start, foreign, foreign_j, chunk_sums,
                           span):
-    """:func:`contact_forces_parallel` with the law's parameters as tuples, compiled for one law;
+    """:func:`contact_loop` on all threads, with results independent of the number of threads;
     ``sums`` is written only ``with_sums``, ``live`` as in :func:`contact_loop`.
 
     The particles are cut into :func:`parallel_chunks` fixed ranges; a chunk owns the pairs whose
@@ -800,7 +783,6 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, l
     g = _geometry_tuple(H, L)
     nchunks = parallel_chunks(n)
     phases = min(span, nchunks - 1) + 1
-    nforeign = np.zeros(nchunks, dtype=np.int64)
     # counts[src, c]: the foreign contributions of chunk src to the particles of chunk c
     counts = np.empty((nchunks, nchunks), dtype=np.int64)
     for c in numba.prange(nchunks):
@@ -853,7 +835,6 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, l
                         mine[_chunk_of(j, n, nchunks)] += 1
                         nf += 1
                 _store6(ff, tf, ki, a)
-            nforeign[c] = nf - first
             for dest in range(nchunks):
                 counts[c, dest] = mine[dest]
     # the foreign contributions grouped by the chunk of j, each group in source order: a counting
@@ -870,7 +851,10 @@ def contact_loop_parallel(s, u, w, r, H, L, pi, pj, shift, hist, live, npairs, l
     order = np.empty(total, dtype=np.int64)
     for src in numba.prange(nchunks):
         first = start[_chunk_start(src, n, nchunks)]
-        for e in range(first, first + nforeign[src]):
+        sent = 0  # the source's foreign contributions, at its pair slots from first on
+        for c in range(nchunks):
+            sent += counts[src, c]
+        for e in range(first, first + sent):
             c = _chunk_of(foreign_j[e], n, nchunks)
             order[fill[src, c]] = e
             fill[src, c] += 1

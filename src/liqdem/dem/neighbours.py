@@ -571,10 +571,11 @@ class PairList:
             if self._spare is not None and self._spare[0].shape[0] == cap:
                 pi, pj, shift, hist = self._spare
             else:
-                pi = np.empty(cap, dtype=np.int32)
-                pj = np.empty(cap, dtype=np.int32)
-                shift = np.empty((cap, 3), dtype=np.int32)
-                hist = np.empty((cap, HISTORY))
+                # zeros, not empty: the same cost (calloc), and no garbage (NaN) past the count
+                pi = np.zeros(cap, dtype=np.int32)
+                pj = np.zeros(cap, dtype=np.int32)
+                shift = np.zeros((cap, 3), dtype=np.int32)
+                hist = np.zeros((cap, HISTORY))
             self._spare = None
             start = np.empty(self.n + 1, dtype=np.int64)
             count = build_pairs(s, r, H, skin, pi, pj, shift, start)
