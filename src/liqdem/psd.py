@@ -101,14 +101,17 @@ class Grading:
             seg = np.clip(np.searchsorted(cum, v, side="right") - 1, 0, len(w) - 1)
             frac = (v - cum[seg]) / w[seg]
             return a[seg] + frac * (b[seg] - a[seg])
-        # mass density w/(b-a) on [a, b]; number density proportional to it / D^3
+        # mass density w/(b-a) on [a, b]; number density proportional to it / D^3. Only IEEE-754
+        # basic operations and sqrt, which round the same on every CPU: numpy's float power goes
+        # to Intel's SVML on AVX-512 CPUs (X86_V4) and to libm elsewhere, which differ in the last
+        # bit for about a quarter of the diameters, and so gave other packings from the same seed
         density = w / (b - a)
-        inv2a, inv2b = a**-2.0, b**-2.0
+        inv2a, inv2b = 1.0 / (a * a), 1.0 / (b * b)
         wn = density * (inv2a - inv2b) / 2.0
         cum = np.concatenate([[0.0], np.cumsum(wn)]) / wn.sum()
         seg = np.clip(np.searchsorted(cum, v, side="right") - 1, 0, len(w) - 1)
         frac = (v - cum[seg]) / (cum[seg + 1] - cum[seg])
-        return (inv2a[seg] - frac * (inv2a[seg] - inv2b[seg])) ** -0.5
+        return 1.0 / np.sqrt(inv2a[seg] - frac * (inv2a[seg] - inv2b[seg]))
 
 
 def _statistics(diameter_at, passing) -> dict:
@@ -132,7 +135,7 @@ def specimen_statistics(diameters_mm, by: str = "mass") -> dict:
     middle of its step, so a specimen drawn from a curve reproduces that curve's quantiles.
     """
     d = np.sort(np.asarray(diameters_mm, dtype=float))
-    weight = d**3 if by == "mass" else np.ones_like(d)
+    weight = d * d * d if by == "mass" else np.ones_like(d)
     cum = (np.cumsum(weight) - 0.5 * weight) / weight.sum() * 100.0
     return _statistics(lambda pct: np.interp(pct, cum, d), lambda x: np.interp(x, d, cum))
 
@@ -140,7 +143,7 @@ def specimen_statistics(diameters_mm, by: str = "mass") -> dict:
 def specimen_curve(diameters_mm, sieves_mm, by: str = "mass") -> np.ndarray:
     """Percent (by mass or number) of a specimen finer than each sieve."""
     d = np.asarray(diameters_mm, dtype=float)
-    weight = d**3 if by == "mass" else np.ones_like(d)
+    weight = d * d * d if by == "mass" else np.ones_like(d)
     return np.array([weight[d < s].sum() for s in np.atleast_1d(sieves_mm)]) / weight.sum() * 100.0
 
 

@@ -255,7 +255,7 @@ class System:
         self.density = float(density)
         self.mat = complete_material(mat)
         self.mat[M_DENSITY] = self.density
-        mass = density * 4.0 / 3.0 * np.pi * self.r**3
+        mass = density * 4.0 / 3.0 * np.pi * (self.r * self.r * self.r)  # not r**3: see solid_volume
         self.inv_m = 1.0 / mass
         self.inv_I = 1.0 / (0.4 * mass * self.r**2)
         self.damping = float(damping)
@@ -418,7 +418,10 @@ class System:
 
 
 def solid_volume(r) -> float:
-    return float(np.sum(4.0 / 3.0 * np.pi * np.asarray(r) ** 3))
+    # r * r * r, not r ** 3: numpy's power rounds differently on AVX-512 CPUs (Intel's SVML)
+    # than elsewhere (libm), and a packing is chaotic enough to amplify the last bit
+    r = np.asarray(r)
+    return float(np.sum(4.0 / 3.0 * np.pi * (r * r * r)))
 
 
 def void_ratio(r, cell_volume: float) -> float:

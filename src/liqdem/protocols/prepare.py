@@ -170,7 +170,7 @@ def draw_specimen(cfg: Config) -> tuple[np.ndarray, np.random.Generator]:
     rng = np.random.default_rng(np.random.SeedSequence(sc.seed))
     diameters = grading.draw_diameters(sc.particles, rng, by=sc.draw)
     side = sc.gas_cell_mm
-    solid = float(np.sum(np.pi / 6.0 * diameters**3))
+    solid = float(np.sum(np.pi / 6.0 * (diameters * diameters * diameters)))
     if solid > 0.3 * side**3:
         raise ConfigError(
             f"sample.gas_cell_mm = {sc.gas_cell_mm:g}: too small for {sc.particles} particles "
@@ -192,8 +192,79 @@ def memory_order(s: np.ndarray, diameters: np.ndarray, void_ratio: float) -> np.
     neighbours in the specimen are neighbours in the gas's reduced coordinates."""
     if s.shape[0] < ROW_ORDER_FROM:
         return morton_order(s)
-    side = ((1.0 + void_ratio) * float(np.sum(np.pi / 6.0 * diameters**3))) ** (1.0 / 3.0)
+    side = ((1.0 + void_ratio) * float(np.sum(np.pi / 6.0 * (diameters * diameters * diameters)))) ** (1.0 / 3.0)
     return row_order(s, max(1, round(side / (2.0 * float(np.mean(diameters))))))
+
+
+# A friction step is halved down to this before the packing is taken to collapse past the band
+# at any smaller one.
+MIN_FRICTION_STEP_DEG = 0.01
+# The damping of the friction reduction after such a collapse, one path after another: at the
+# configured 0.2 a 150-particle packing near its threshold released its elastic energy into an
+# avalanche (e 0.658 -> 0.645 for 0.001 deg less); at 0.7 the same step moved e by 0.001.
+RECOVERY_DAMPING = (0.35, 0.5, 0.6, 0.7, 0.8, 0.9)
+
+
+def _damping_levels(configured: float) -> list[float]:
+    return [configured] + [d for d in RECOVERY_DAMPING if d > configured]
+
+
+class _Collapse(Exception):
+    """A friction reduction in which the packing collapses past the band however little the
+    friction falls."""
+
+    def __init__(self, record: dict):
+        super().__init__(record)
+        self.record = record
+
+
+def _reduce_friction(system: System, ctrl: np.ndarray, consolidation, cfg: Config, d50: float,
+                     st: dict, progress: Progress | None) -> tuple[float, dict, list[dict]]:
+    """Lower the friction in steps at the consolidation stresses until e is in the upper third
+    of the band; return the friction, the state and the stages. A step that overshoots the band
+    is undone and halved; below MIN_FRICTION_STEP_DEG the path ends in a :class:`_Collapse`."""
+    sc = cfg.sample
+    target, tol = sc.void_ratio, sc.void_ratio_tolerance
+    phi = sc.compaction_friction_deg
+    e_loosest = st["e"]
+    stages: list[dict] = []
+    damping = system.damping
+    step = max(phi / 8.0, 0.5)
+    last = [(phi, st["e"])]
+    # stop inside the upper third of the band: the last step then cannot overshoot far
+    while st["e"] > target + tol / 3.0:
+        if phi <= 0.0:
+            raise PreparationError(
+                f"sample.void_ratio = {target:g}: unreachable at {sc.pressure_kPa:g} kPa; "
+                f"friction reduction reached e from {e_loosest:.4f} down to {st['e']:.4f} "
+                f"(frictionless); allowed here: {st['e']:.3f} to {e_loosest:.3f}"
+            )
+        # aim by the secant of e(phi) once two points are known, never more than the step
+        if len(last) >= 2:
+            de = last[-2][1] - last[-1][1]
+            dphi = last[-2][0] - last[-1][0]
+            if de > 1e-6 and dphi > 0:
+                aim = 0.8 * (st["e"] - target) * dphi / de
+                step = min(max(aim, 0.05), 2.0 * dphi)
+        saved = system.snapshot()
+        while True:
+            trial = max(phi - step, 0.0)
+            system.set_friction(trial)
+            system.run(cfg.numerics.friction_stage_steps, ctrl)  # let the packing respond
+            st_new = equilibrate(system, ctrl, consolidation, cfg, d50, f"friction {trial:.2f} deg",
+                                 progress)
+            if st_new["e"] >= target - tol:
+                break
+            system.restore(saved)  # overshoot: undo the step and take half of it
+            step *= 0.5
+            if step < MIN_FRICTION_STEP_DEG:
+                raise _Collapse({"friction_above_deg": phi, "e_above": st["e"],
+                                 "friction_below_deg": trial, "e_below": st_new["e"]})
+        phi, st = trial, st_new
+        last.append((phi, st["e"]))
+        stages.append({"stage": "friction", "friction_deg": phi, "void_ratio": st["e"],
+                       "steps": system.steps, "damping": damping})
+    return phi, st, stages
 
 
 def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
@@ -215,54 +286,40 @@ def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
     ctrl = stress_control(consolidation, max_rate=cfg.numerics.gas_strain_per_step / system.dt,
                           gain=cfg.numerics.servo_gain)
 
-    st = equilibrate(system, ctrl, consolidation, cfg, d50, "compression", progress)
+    st = st0 = equilibrate(system, ctrl, consolidation, cfg, d50, "compression", progress)
     stages = [{"stage": "compression", "friction_deg": sc.compaction_friction_deg,
                "void_ratio": st["e"], "steps": system.steps}]
     target, tol = sc.void_ratio, sc.void_ratio_tolerance
-    phi = sc.compaction_friction_deg
-    e_loosest = st["e"]
     if st["e"] < target - tol:
         raise PreparationError(
             f"sample.void_ratio = {target:g}: unreachable; compression at "
             f"{sc.compaction_friction_deg:g} deg friction already gives e = {st['e']:.4f} "
             f"(friction reduction only densifies; raise sample.compaction_friction_deg)"
         )
-    step = max(phi / 8.0, 0.5)
-    # stop inside the upper third of the band: the last step then cannot overshoot far
-    while st["e"] > target + tol / 3.0:
-        if phi <= 0.0:
-            raise PreparationError(
-                f"sample.void_ratio = {target:g}: unreachable at {sc.pressure_kPa:g} kPa; "
-                f"friction reduction reached e from {e_loosest:.4f} down to {st['e']:.4f} "
-                f"(frictionless); allowed here: {st['e']:.3f} to {e_loosest:.3f}"
-            )
-        # aim by the secant of e(phi) once two points are known, never more than the step
-        if len(stages) >= 2:
-            de = stages[-2]["void_ratio"] - stages[-1]["void_ratio"]
-            dphi = stages[-2]["friction_deg"] - stages[-1]["friction_deg"]
-            if de > 1e-6 and dphi > 0:
-                aim = 0.8 * (st["e"] - target) * dphi / de
-                step = min(max(aim, 0.05), 2.0 * dphi)
-        saved = system.snapshot()
-        while True:
-            trial = max(phi - step, 0.0)
-            system.set_friction(trial)
-            system.run(cfg.numerics.friction_stage_steps, ctrl)  # let the packing respond
-            st_new = equilibrate(system, ctrl, consolidation, cfg, d50, f"friction {trial:.2f} deg",
-                                 progress)
-            if st_new["e"] >= target - tol:
-                break
-            if step < 1e-3:
-                raise PreparationError(
-                    f"sample.void_ratio = {target:g}: unreachable with this specimen; the packing "
-                    f"collapses from e = {st['e']:.4f} to e = {st_new['e']:.4f} when the friction "
-                    f"falls below {phi:.3f} deg (try another seed or more particles)"
-                )
-            system.restore(saved)  # overshoot: undo the step and take half of it
-            step *= 0.5
-        phi, st = trial, st_new
-        stages.append({"stage": "friction", "friction_deg": phi, "void_ratio": st["e"],
-                       "steps": system.steps})
+    # friction reduction, along one path after another: each from the compressed state, at a
+    # higher damping than the one before, until one ends inside the band
+    compressed = system.snapshot()
+    collapses = []
+    for damping in _damping_levels(cfg.material.damping):
+        system.restore(compressed)
+        system.damping = damping
+        try:
+            phi, st, path = _reduce_friction(system, ctrl, consolidation, cfg, d50, st0, progress)
+            break
+        except _Collapse as c:
+            collapses.append({"damping": damping, **c.record})
+    else:
+        worst = collapses[-1]
+        tried = ", ".join(f"{c['damping']:g}" for c in collapses)
+        raise PreparationError(
+            f"sample.void_ratio = {target:g}: unreachable with this specimen; at every damping of "
+            f"the friction reduction ({tried}) the packing collapses past the band (at {worst['damping']:g}: "
+            f"from e = {worst['e_above']:.4f} at {worst['friction_above_deg']:.3f} deg to "
+            f"e = {worst['e_below']:.4f}); allowed here: e above {max(c['e_above'] for c in collapses):.3f} "
+            f"(try more particles or another seed)"
+        )
+    system.damping = cfg.material.damping
+    stages.extend(path)
 
     e_reduced = st["e"]
     test_target = consolidation
@@ -291,6 +348,7 @@ def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
         "friction_at_target_deg": phi,
         "cell_side_mm": [float(x) * 1e3 for x in np.diag(system.H)],
         "stages": stages,
+        "collapses": collapses,
         "grading": specimen_statistics(diameters),
         "grading_curve": grading.statistics(),
         "fabric": fabric_record(system),

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from ..dem import SAMPLE_FIELDS, System, fluid_control, inertial_number, strain_control, stress_control
+from ..dem.engine import solid_volume as spheres_volume
 
 COL = {name: k for k, name in enumerate(SAMPLE_FIELDS)}
 TABLE_AMPLITUDES_PCT = (0.07, 0.075, 0.1, 0.2, 0.22, 0.3, 0.4)
@@ -122,7 +123,7 @@ class _Test:
         self.sample_every = int(sample_every)
         self.H0 = np.diag(system.H).copy()
         self.volume0 = system.volume
-        self.solid = float(np.sum(4.0 / 3.0 * np.pi * system.r**3))
+        self.solid = spheres_volume(system.r)
         m = system.measure()
         self.p0 = float(np.trace(m["stress"]) / 3.0)
         self.t0 = system.t
