@@ -98,9 +98,9 @@ def test_non_empty_output_directory_is_refused(tmp_path):
 
 # --- one small real run ----------------------------------------------------------------------
 
-# a 150-particle draw that reaches e = 0.65: at this size about half the draws collapse past the
-# target when the friction is lowered (the preparation then refuses), and which ones do changes
-# with the rounding of the kernels (seed 1 reached it before the SIMD contact law, not since)
+# a 150-particle draw at e = 0.65: at this size about half the draws collapse past the band at the
+# configured damping when the friction is lowered, and the preparation then takes the friction
+# reduction again at higher damping (benchmarks/prep_sweep.py measures how often every path fails)
 RUN_ARGS = ["--particles", "150", "--format", "json", "--set", "sample.void_ratio=0.65",
             "--set", "sample.seed=2"]
 
