@@ -171,10 +171,10 @@ def draw_specimen(cfg: Config) -> tuple[np.ndarray, np.random.Generator]:
     diameters = grading.draw_diameters(sc.particles, rng, by=sc.draw)
     side = sc.gas_cell_mm
     solid = float(np.sum(np.pi / 6.0 * (diameters * diameters * diameters)))
-    if solid > 0.3 * side**3:
+    if solid > 0.3 * side * side * side:
         raise ConfigError(
             f"sample.gas_cell_mm = {sc.gas_cell_mm:g}: too small for {sc.particles} particles "
-            f"(solid fraction {solid / side**3:.2f}); allowed: a cell with solid fraction <= 0.3"
+            f"(solid fraction {solid / (side * side * side):.2f}); allowed: a cell with solid fraction <= 0.3"
         )
     return diameters, rng
 
@@ -192,7 +192,7 @@ def memory_order(s: np.ndarray, diameters: np.ndarray, void_ratio: float) -> np.
     neighbours in the specimen are neighbours in the gas's reduced coordinates."""
     if s.shape[0] < ROW_ORDER_FROM:
         return morton_order(s)
-    side = ((1.0 + void_ratio) * float(np.sum(np.pi / 6.0 * (diameters * diameters * diameters)))) ** (1.0 / 3.0)
+    side = math.pow((1.0 + void_ratio) * float(np.sum(np.pi / 6.0 * (diameters * diameters * diameters))), 1.0 / 3.0)
     return row_order(s, max(1, round(side / (2.0 * float(np.mean(diameters))))))
 
 
@@ -258,6 +258,9 @@ def _reduce_friction(system: System, ctrl: np.ndarray, consolidation, cfg: Confi
             system.restore(saved)  # overshoot: undo the step and take half of it
             step *= 0.5
             if step < MIN_FRICTION_STEP_DEG:
+                if st["e"] <= target + 2.0 * tol / 3.0:
+                    # the last stable state is in the band, if above where a path stops: keep it
+                    return phi, st, stages
                 raise _Collapse({"friction_above_deg": phi, "e_above": st["e"],
                                  "friction_below_deg": trial, "e_below": st_new["e"]})
         phi, st = trial, st_new
@@ -315,7 +318,7 @@ def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
             f"sample.void_ratio = {target:g}: unreachable with this specimen; at every damping of "
             f"the friction reduction ({tried}) the packing collapses past the band (at {worst['damping']:g}: "
             f"from e = {worst['e_above']:.4f} at {worst['friction_above_deg']:.3f} deg to "
-            f"e = {worst['e_below']:.4f}); allowed here: e above {max(c['e_above'] for c in collapses):.3f} "
+            f"e = {worst['e_below']:.4f}); allowed here: e above {min(c['e_above'] for c in collapses):.3f} "
             f"(try more particles or another seed)"
         )
     system.damping = cfg.material.damping

@@ -1,0 +1,74 @@
+"""What makes a specimen the same on every x86-64 CPU: the code that decides it (api.SPECIMEN_CODE)
+rounds by IEEE-754 basic operations, sqrt and libm only.
+
+numpy sends its float ufuncs power, exp, log, sin, ... to Intel's SVML on AVX-512 CPUs and to
+libm (or its own loops) elsewhere; the two differ in the last bit for a good share of the values
+(power: about a quarter), and a packing amplifies one bit into another specimen. That is what gave
+other packings from the same seeds on an AVX2 machine than on the AVX-512 one the suite was
+written on. Outside the numba kernels (which call libm) these modules may therefore square
+(``x ** 2`` is a multiplication in numpy) but take no other power of an array and call no numpy
+transcendental function; a power of a Python float goes through ``math.pow``."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import liqdem
+from liqdem import api
+from liqdem.psd import ottawa_f65
+
+TRANSCENDENTAL = {"exp", "exp2", "expm1", "log", "log2", "log10", "log1p", "power", "float_power", "cbrt",
+                  "sin", "cos", "tan", "arcsin", "arccos", "arctan", "arctan2", "sinh", "cosh", "tanh", "hypot"}
+
+
+def _specimen_sources() -> list[Path]:
+    root = Path(liqdem.__file__).parent
+    return sorted({p for pattern in api.SPECIMEN_CODE for p in root.glob(pattern)})
+
+
+def _numpy_rounding(tree: ast.AST):
+    """(line, text) of each array power other than a square and of each numpy transcendental
+    call, outside functions compiled by numba."""
+    for fn in ast.walk(tree):
+        if not isinstance(fn, (ast.FunctionDef, ast.Module)):
+            continue
+        if isinstance(fn, ast.FunctionDef) and any("jit" in ast.unparse(d) for d in fn.decorator_list):
+            continue
+        body = fn.body if isinstance(fn, ast.FunctionDef) else [n for n in fn.body if not isinstance(n, ast.FunctionDef)]
+        for stmt in body:
+            for node in ast.walk(stmt):
+                if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
+                    if not (isinstance(node.right, ast.Constant) and node.right.value == 2):
+                        yield node.lineno, ast.unparse(node)
+                if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                        and node.func.attr in TRANSCENDENTAL and ast.unparse(node.func.value) in ("np", "numpy")):
+                    yield node.lineno, ast.unparse(node)
+
+
+@pytest.mark.parametrize("path", _specimen_sources(), ids=lambda p: p.name)
+def test_specimen_code_rounds_the_same_on_every_cpu(path):
+    found = sorted(set(_numpy_rounding(ast.parse(path.read_text()))))
+    assert not found, f"{path.name}: numpy rounding that depends on the CPU: {found}"
+
+
+def test_the_checker_sees_what_it_must():
+    tree = ast.parse("import numpy as np\n"
+                     "def f(a):\n    return a ** 3 + np.exp(a) + a ** 2\n"
+                     "@jit\ndef g(a):\n    return a ** 0.5\n")
+    assert [t for _, t in _numpy_rounding(tree)] == ["a ** 3", "np.exp(a)"]
+
+
+def test_drawn_diameters_are_the_correctly_rounded_inverse_square_roots():
+    """The draw by mass ends in 1 / sqrt(y): sqrt and division are correctly rounded by IEEE-754 on
+    every CPU, so the diameters are the same bit for bit; they are within 2 ulp of the exactly
+    rounded y ** -0.5 (what libm's pow gives)."""
+    d = ottawa_f65().draw_diameters(3000, np.random.default_rng(7))
+    again = ottawa_f65().draw_diameters(3000, np.random.default_rng(7))
+    assert d.tobytes() == again.tobytes()
+    y = 1.0 / (d * d)
+    ulp = np.spacing(d)
+    assert np.all(np.abs(d - y ** -0.5) <= 2 * ulp)
