@@ -68,7 +68,8 @@ def summary(paths: list[Path]) -> None:
         q = np.quantile(e0, [0.0, 0.25, 0.5, 0.75, 1.0])
         second = sum(1 for r in ok if r["collapsed_paths"])
         wall = np.mean([r["wall_s"] for r in sel])
-        print(f"{n:>6} {target:>7.3f} {len(ok):>4}/{len(sel):<4} {e0.mean():>8.4f} {e0.std(ddof=1) if len(e0) > 1 else 0:>7.4f} "
+        sd = e0.std(ddof=1) if len(e0) > 1 else 0.0
+        print(f"{n:>6} {target:>7.3f} {len(ok):>4}/{len(sel):<4} {e0.mean():>8.4f} {sd:>7.4f} "
               f"{q[0]:>7.4f} {q[1]:>7.4f} {q[2]:>7.4f} {q[3]:>7.4f} {q[4]:>7.4f} {second:>8} {wall:>7.1f}")
         for r in sel:
             if not r["ok"]:

@@ -201,11 +201,14 @@ class _FakeEvaluator:
     def __init__(self):
         self.evaluations = 0
 
-    def observe(self, values, purpose="point"):
+    def observe(self, values, purpose="point", tests=None):
         self.evaluations += 1
         q = 100.0 * math.sqrt(values["E"] / 6e8)
         return pd.DataFrame({"test_id": "m", "observable": "q_backbone_kPa", "x": [0.1, 0.2], "model": [q, 2 * q],
                              "censored": False})
+
+    def observe_many(self, points, tests=None):
+        return [self.observe(v, p, tests) for v, p in points]
 
 
 def test_calibrate_steps_count_each_knob_once_and_report_every_observable():

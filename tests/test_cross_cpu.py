@@ -38,7 +38,8 @@ def _numpy_rounding(tree: ast.AST):
             continue
         if isinstance(fn, ast.FunctionDef) and any("jit" in ast.unparse(d) for d in fn.decorator_list):
             continue
-        body = fn.body if isinstance(fn, ast.FunctionDef) else [n for n in fn.body if not isinstance(n, ast.FunctionDef)]
+        body = fn.body if isinstance(fn, ast.FunctionDef) else \
+            [n for n in fn.body if not isinstance(n, ast.FunctionDef)]
         for stmt in body:
             for node in ast.walk(stmt):
                 if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):

@@ -327,6 +327,38 @@ EVAL_COLUMNS = ["evaluation", "purpose", "knobs", "test_id", "kind", "seed", "ru
                 "N_U", "censored", "q_max_1_kPa", "asymmetry_1", "secant_1_MPa", "wall_s", "particle_steps"]
 
 
+def _prepare_job(cfg: dict) -> tuple[str, str | None]:
+    """In a worker: the cached specimen of a configuration, (its path, None), or ("", why) when the
+    preparation cannot make it."""
+    from . import api
+    from .protocols.prepare import PreparationError
+
+    try:
+        return str(api.cached_specimen(from_dict(cfg)).path), None
+    except PreparationError as exc:
+        return "", str(exc)
+
+
+def _run_job(kind: str, cfg: dict, specimen: str, path: str) -> None:
+    """In a worker: one DEM test into its run directory (a cyclic one interrupted is resumed from its
+    checkpoint); a diverged run is recorded as failed in its run.toml."""
+    from . import api
+    from .dem.engine import SimulationDiverged
+    from .store import RunDir
+
+    run = RunDir(path)
+    status = run.status if run.exists() else None
+    try:
+        if kind == "cyclic" and status in ("running", "interrupted") and (Path(path) / "checkpoint.npz").exists():
+            api.resume_cyclic(path)
+        elif kind == "cyclic":
+            api.cyclic(from_dict(cfg), specimen, path, force=True)
+        else:
+            api.monotonic(from_dict(cfg), specimen, path, force=True)
+    except SimulationDiverged:
+        pass
+
+
 class Evaluator:
     """Runs the model (a base configuration with knob values) at the tests of a plan.
 
@@ -338,8 +370,11 @@ class Evaluator:
     """
 
     def __init__(self, root: str | Path, base: dict, settings: Settings, plan: list[PlanTest],
-                 message=None, delta_f: float | None = None, append: bool = False):
+                 message=None, delta_f: float | None = None, append: bool = False, executor=None):
+        from .executor import SerialExecutor
+
         self.root = Path(root)
+        self.executor = executor or SerialExecutor()
         self.base = base
         self.settings = settings.check()
         self.plan = plan
@@ -373,74 +408,100 @@ class Evaluator:
         d["material"] = from_dict(self.base).to_dict()["material"]
         return from_dict(d)
 
-    def _specimen(self, values: dict, test: PlanTest, seed: int):
-        """(test config, specimen run) for a seed, moving to the next seeds when a specimen cannot be made
-        (a small packing that collapses across the void-ratio band); the same substitution every time."""
-        from . import api
-        from .protocols.prepare import PreparationError
+    def _specimen_key(self, values: dict, test: PlanTest, seed: int) -> tuple:
+        cfg = self.specimen_config(self.test_config(values, test, seed))
+        return (test.p0_kPa, seed, json.dumps(cfg.to_dict()["sample"], sort_keys=True))
 
-        key = (test.p0_kPa, seed, json.dumps(self.specimen_config(self.test_config(values, test, seed)).to_dict()
-                                             ["sample"], sort_keys=True))
-        use = self._seeds.get(key, seed)
+    def _specimens(self, tasks: list[tuple]) -> dict[tuple, tuple[str, int]]:
+        """The specimen of every task (values, test, seed, purpose): {key: (specimen path, seed used)},
+        each prepared once, in parallel. A seed whose specimen cannot be made (the preparation says
+        why) hands over to seed + 1000, + 2000, + 3000; the same substitution every time."""
+        from .executor import run_all
+
+        wanted: dict[tuple, tuple] = {}
+        for values, test, seed, _ in tasks:
+            wanted.setdefault(self._specimen_key(values, test, seed), (values, test, seed))
+        found: dict[tuple, tuple[str, int]] = {}
+        why: dict[tuple, str] = {}
         for attempt in range(4):
-            cfg = self.test_config(values, test, use)
-            try:
-                spec = api.cached_specimen(self.specimen_config(cfg))
-            except PreparationError as exc:
-                if attempt == 3:
-                    raise RunFailed(f"test {test.test_id}: no specimen of {self.settings.particles} particles "
-                                           f"at {test.p0_kPa:g} kPa could be made (seeds {seed}..{use}): {exc}") \
-                        from None
-                use += 1000
-                continue
-            if use != seed and key not in self._seeds and self.message:
-                self.message(f"seed {seed} at {test.p0_kPa:g} kPa gives no specimen; seed {use} stands in for it")
-            self._seeds[key] = use
-            return cfg, spec, use
-        raise AssertionError("unreachable")
+            todo = {k: v for k, v in wanted.items() if k not in found}
+            if not todo:
+                break
+            jobs: dict[str, tuple] = {}  # one preparation per distinct specimen configuration
+            for k, (values, test, seed) in todo.items():
+                use = self._seeds.get(k, seed) + 1000 * attempt
+                cfg = self.specimen_config(self.test_config(values, test, use)).to_dict()
+                jobs.setdefault(json.dumps(cfg, sort_keys=True), (cfg,))
+            order = list(jobs)
+            done = dict(zip(order, run_all(self.executor, _prepare_job, [jobs[j] for j in order],
+                                           keys=[f"specimen-{i}" for i in range(len(order))]), strict=True))
+            for k, (values, test, seed) in todo.items():
+                use = self._seeds.get(k, seed) + 1000 * attempt
+                cfg = self.specimen_config(self.test_config(values, test, use)).to_dict()
+                path, err = done[json.dumps(cfg, sort_keys=True)]
+                if path:
+                    found[k] = (path, use)
+                    if use != seed and k not in self._seeds and self.message:
+                        self.message(f"seed {seed} at {test.p0_kPa:g} kPa gives no specimen; seed {use} stands in "
+                                     f"for it")
+                    self._seeds[k] = use
+                else:
+                    why[k] = err
+        for k, (_values, test, seed) in wanted.items():
+            if k not in found:
+                raise RunFailed(f"test {test.test_id}: no specimen of {self.settings.particles} particles "
+                                f"at {test.p0_kPa:g} kPa could be made (seeds {seed}..{seed + 3000}): {why[k]}")
+        return found
 
-    # one DEM run
+    # the DEM runs
 
     def run_test(self, values: dict, test: PlanTest, seed: int, purpose: str) -> dict:
-        from . import api
-        from .dem.engine import SimulationDiverged
+        return self.run_tests([(values, test, seed, purpose)])[0]
+
+    def run_tests(self, tasks: list[tuple]) -> list[dict]:
+        """Run the tasks (values, test, seed, purpose) on the executor and return their records in
+        order. Each DEM run is a run directory named by a hash of its configuration: one run that is
+        complete (or failed) is read back, one interrupted is resumed, the same run asked for twice
+        runs once."""
+        from .executor import run_all
         from .store import RunDir
 
-        cfg, spec, used = self._specimen(values, test, seed)
-        key = _hash({"config": cfg.to_dict(), "prepared_with": self.specimen_config(cfg).to_dict()["material"],
-                     "kind": test.kind, "points": test.points})
-        name = f"{test.kind}-{test.p0_kPa:g}kPa-{test.strain_pct:g}pct-s{used}-{key}"
-        path = self.root / "runs" / name
-        run = RunDir(path)
-        status = run.status if run.exists() else None
-        reused = status in ("complete", "failed")
+        specimens = self._specimens(tasks)
+        planned = []
+        jobs: dict[str, tuple] = {}
+        for values, test, seed, purpose in tasks:
+            spec_path, used = specimens[self._specimen_key(values, test, seed)]
+            cfg = self.test_config(values, test, used)
+            key = _hash({"config": cfg.to_dict(), "prepared_with": self.specimen_config(cfg).to_dict()["material"],
+                         "kind": test.kind, "points": test.points})
+            name = f"{test.kind}-{test.p0_kPa:g}kPa-{test.strain_pct:g}pct-s{used}-{key}"
+            path = self.root / "runs" / name
+            run = RunDir(path)
+            reused = (run.status if run.exists() else None) in ("complete", "failed") or str(path) in jobs
+            if not reused:
+                if self.message:
+                    self.message(f"{purpose}: {test.kind} {test.test_id} at {test.p0_kPa:g} kPa, "
+                                 f"{test.strain_pct:g} %, seed {used}")
+                jobs[str(path)] = (test.kind, cfg.to_dict(), spec_path, str(path))
+            planned.append((test, cfg, used, name, path, reused, purpose))
         t0 = time.perf_counter()
-        if not reused:
-            if self.message:
-                self.message(f"{purpose}: {test.kind} {test.test_id} at {test.p0_kPa:g} kPa, {test.strain_pct:g} %, "
-                             f"seed {used}")
-            try:
-                if test.kind == "cyclic" and status in ("running", "interrupted") and \
-                        (path / "checkpoint.npz").exists():
-                    api.resume_cyclic(path)
-                elif test.kind == "cyclic":
-                    api.cyclic(cfg, spec.path, path, force=True)
-                else:
-                    api.monotonic(cfg, spec.path, path, force=True)
-            except SimulationDiverged:
-                pass  # recorded as failed in its run.toml
-        doc = run.read()
-        rec = {"test_id": test.test_id, "kind": test.kind, "seed": used, "run_dir": str(Path("runs") / name),
-               "reused": reused, "status": doc.get("status"), "purpose": purpose,
-               "wall_s": float(doc.get("summary", {}).get("wall_s", math.nan)) if not reused else 0.0,
-               "particle_steps": (int(doc.get("summary", {}).get("steps", 0)) * self.settings.particles
-                                  if not reused else 0)}
-        if doc.get("status") != "complete":
-            raise RunFailed(f"test {test.test_id}: the DEM run {path} ended {doc.get('status')}: "
-                                   f"{doc.get('reason', '')}")
-        rec.update(self._observe_run(path, test, cfg))
-        rec["elapsed_s"] = time.perf_counter() - t0
-        return rec
+        run_all(self.executor, _run_job, list(jobs.values()), keys=[Path(p).name for p in jobs])
+        elapsed = time.perf_counter() - t0
+        out = []
+        for test, cfg, used, name, path, reused, purpose in planned:
+            doc = RunDir(path).read()
+            summary = doc.get("summary", {})
+            rec = {"test_id": test.test_id, "kind": test.kind, "seed": used, "run_dir": str(Path("runs") / name),
+                   "reused": reused, "status": doc.get("status"), "purpose": purpose,
+                   "wall_s": float(summary.get("wall_s", math.nan)) if not reused else 0.0,
+                   "particle_steps": int(summary.get("steps", 0)) * self.settings.particles if not reused else 0}
+            if doc.get("status") != "complete":
+                raise RunFailed(f"test {test.test_id}: the DEM run {path} ended {doc.get('status')}: "
+                                f"{doc.get('reason', '')}")
+            rec.update(self._observe_run(path, test, cfg))
+            rec["elapsed_s"] = elapsed if not reused else 0.0
+            out.append(rec)
+        return out
 
     def _observe_run(self, path: Path, test: PlanTest, cfg: Config) -> dict:
         if test.kind == "monotonic":
@@ -456,32 +517,50 @@ class Evaluator:
 
     # one evaluation: every test, every specimen
 
-    def observe(self, values: dict, purpose: str = "point") -> pd.DataFrame:
+    def observe(self, values: dict, purpose: str = "point", tests=None) -> pd.DataFrame:
         """The model's observables at ``values`` (knob -> value): one row per (test, observable, x),
-        the mean over the specimens (of ln for the ln-ratio observables)."""
-        self.evaluations += 1
-        rows = []
-        for test in self.plan:
-            recs = [self.run_test(values, test, self.settings.seed + j, purpose)
-                    for j in range(self.settings.specimens)]
-            for r in recs:
-                self.records.append({"evaluation": self.evaluations, "knobs": json.dumps(values, sort_keys=True),
-                                     **{k: v for k, v in r.items() if k != "backbone"}})
-            base = {"test_id": test.test_id}
-            if test.kind == "monotonic":
-                q = np.array([r["backbone"] for r in recs])
-                mean = np.exp(np.mean(np.log(np.maximum(q, 1e-12)), axis=0))
-                rows += [base | {"observable": "q_backbone_kPa", "x": float(x), "model": float(v), "censored": False}
-                         for x, v in zip(test.points, mean, strict=True)]
-                continue
-            for obs in ("N_U", *FIRST_CYCLE):
-                v = np.array([r[obs] for r in recs], dtype=float)
-                m = float(np.exp(np.mean(np.log(v)))) if SIGMA[obs][0] == "ln ratio" and np.all(v > 0) \
-                    else float(np.mean(v))
-                rows.append(base | {"observable": obs, "x": 0.0, "model": m,
-                                    "censored": obs == "N_U" and any(r["censored"] for r in recs)})
+        the mean over the specimens (of ln for the ln-ratio observables). ``tests``: the test ids to
+        run (all of the plan's when None)."""
+        return self.observe_many([(values, purpose)], tests)[0]
+
+    def observe_many(self, points: list[tuple[dict, str]], tests=None) -> list[pd.DataFrame]:
+        """:meth:`observe` at several points (values, purpose), their runs all on the executor at once.
+        Every point runs the same specimens (seeds ``seed`` .. ``seed + specimens - 1``), so that
+        differences between points hold no specimen-to-specimen noise."""
+        plan = [t for t in self.plan if tests is None or t.test_id in tests]
+        seeds = [self.settings.seed + j for j in range(self.settings.specimens)]
+        tasks = [(values, test, seed, purpose) for values, purpose in points for test in plan for seed in seeds]
+        recs = iter(self.run_tests(tasks))
+        frames = []
+        for values, _ in points:
+            self.evaluations += 1
+            rows = []
+            for test in plan:
+                trecs = [next(recs) for _ in seeds]
+                for r in trecs:
+                    self.records.append({"evaluation": self.evaluations, "knobs": json.dumps(values, sort_keys=True),
+                                         **{k: v for k, v in r.items() if k != "backbone"}})
+                rows += self._point_rows(test, trecs)
+            frames.append(pd.DataFrame(rows, columns=["test_id", "observable", "x", "model", "censored"]))
         self.save_records()
-        return pd.DataFrame(rows, columns=["test_id", "observable", "x", "model", "censored"])
+        return frames
+
+    @staticmethod
+    def _point_rows(test: PlanTest, recs: list[dict]) -> list[dict]:
+        base = {"test_id": test.test_id}
+        if test.kind == "monotonic":
+            q = np.array([r["backbone"] for r in recs])
+            mean = np.exp(np.mean(np.log(np.maximum(q, 1e-12)), axis=0))
+            return [base | {"observable": "q_backbone_kPa", "x": float(x), "model": float(v), "censored": False}
+                    for x, v in zip(test.points, mean, strict=True)]
+        rows = []
+        for obs in ("N_U", *FIRST_CYCLE):
+            v = np.array([r[obs] for r in recs], dtype=float)
+            m = float(np.exp(np.mean(np.log(v)))) if SIGMA[obs][0] == "ln ratio" and np.all(v > 0) \
+                else float(np.mean(v))
+            rows.append(base | {"observable": obs, "x": 0.0, "model": m,
+                                "censored": obs == "N_U" and any(r["censored"] for r in recs)})
+        return rows
 
     def save_records(self) -> None:
         from .store import write_csv
@@ -611,22 +690,37 @@ def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, s
             v[k.name] = float(min(max(k.from_x(float(xi), origin[k.name]), k.lo), k.hi))
         return v
 
-    def resid(x, purpose="point") -> np.ndarray:
-        key = tuple(np.round(np.asarray(x, float), 12))
-        if key not in cache:
-            r = residuals(sel, ev.observe(vals(x), purpose), sigma)
+    tests = set(sel["test_id"])  # an evaluation runs only the tests of the step's observables
+
+    def resid_many(xs, purposes) -> list[np.ndarray]:
+        keys = [tuple(np.round(np.asarray(x, float), 12)) for x in xs]
+        todo = {}
+        for key, x, purpose in zip(keys, xs, purposes, strict=True):
+            if key not in cache and key not in todo:
+                todo[key] = (vals(x), purpose)
+        for key, obs in zip(todo, ev.observe_many(list(todo.values()), tests), strict=True):
+            r = residuals(sel, obs, sigma)
             r = sel[["test_id", "observable", "x"]].merge(r, on=["test_id", "observable", "x"], how="left")
             cache[key] = r["weighted"].to_numpy(float)
-        return cache[key]
+        return [cache[key] for key in keys]
+
+    def resid(x, purpose="point") -> np.ndarray:
+        return resid_many([x], [purpose])[0]
 
     def jac(x, *_):
         f0 = resid(x)
-        J = np.empty((len(f0), len(knobs)))
+        points, steps = [], []
         for j in range(len(knobs)):
             xh = np.array(x, float)
             h = 1.0 if xh[j] + 1.0 <= hi[j] else -1.0
             xh[j] += h
-            J[:, j] = (resid(xh, f"jacobian {knobs[j].name}") - f0) / h
+            points.append(xh)
+            steps.append(h)
+        # the knobs' points together: all their runs on the executor at once
+        shifted = resid_many(points, [f"jacobian {k.name}" for k in knobs])
+        J = np.empty((len(f0), len(knobs)))
+        for j in range(len(knobs)):
+            J[:, j] = (shifted[j] - f0) / steps[j]
         return J
 
     x0 = np.zeros(len(knobs))
@@ -719,7 +813,34 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
         raise CalibrationError("diagnose: name at least one own knob of the model (its re-adjustment is the "
                                "restricted fit)")
     keys = ["test_id", "observable", "x"]
-    base_obs = ev.observe(values, "diagnose: model")
+    # every point of the diagnosis (the model, a step of each own knob, a dose of each candidate)
+    # at once: all their runs on the executor together
+    points = [(dict(values), "diagnose: model")]
+    own_used, own_h = [], []
+    for n in own:
+        k = knob(n)
+        v = dict(values)
+        v[n] = k.from_x(1.0, values[n])
+        if v[n] > k.hi:
+            v[n] = k.from_x(-1.0, values[n])
+        points.append((v, f"diagnose: {n}"))
+        own_used.append(n)
+        own_h.append(1.0 if v[n] > values[n] else -1.0)
+    doses = {}
+    cfg = from_dict(apply(ev.base, values))
+    for eff in candidates:
+        p = eff.params[0]
+        now = values_in(eff.name, cfg)[p.name]
+        if p.lo is not None and p.default == p.lo < 0 <= p.dose and now == p.default:
+            dose = p.dose / dose_fraction  # a cap whose absent value is "no cap" (negative): a weaker cap is higher
+        else:
+            dose = now + dose_fraction * (p.dose - p.default)
+        v = dict(values)
+        v[f"{eff.name}.{p.name}"] = dose
+        points.append((v, f"diagnose: {eff.name}"))
+        doses[eff.name] = (p.name, now, dose)
+    observed = ev.observe_many(points)
+    base_obs = observed[0]
     res = residuals(measured, base_obs, sigma)
     sig = res.set_index(keys)["sigma"]
 
@@ -732,30 +853,9 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
             d[s] = _transform(name, b.loc[s, "model"]) - _transform(name, a.loc[s, "model"])
         return d / sig.reindex(pd.MultiIndex.from_frame(res[keys])).to_numpy(float) / h
 
-    X, own_used = [], []
-    for n in own:
-        k = knob(n)
-        v = dict(values)
-        v[n] = k.from_x(1.0, values[n])
-        if v[n] > k.hi:
-            v[n] = k.from_x(-1.0, values[n])
-        X.append(sens(ev.observe(v, f"diagnose: {n}"), 1.0 if v[n] > values[n] else -1.0))
-        own_used.append(n)
+    X = np.column_stack([sens(obs, h) for obs, h in zip(observed[1:1 + len(own)], own_h, strict=True)])
     y = res["weighted"].to_numpy(float)
-    X = np.column_stack(X)
-    cand, doses = {}, {}
-    cfg = from_dict(apply(ev.base, values))
-    for eff in candidates:
-        p = eff.params[0]
-        now = values_in(eff.name, cfg)[p.name]
-        if p.lo is not None and p.default == p.lo < 0 <= p.dose and now == p.default:
-            dose = p.dose / dose_fraction  # a cap whose absent value is "no cap" (negative): a weaker cap is higher
-        else:
-            dose = now + dose_fraction * (p.dose - p.default)
-        v = dict(values)
-        v[f"{eff.name}.{p.name}"] = dose
-        cand[eff.name] = sens(ev.observe(v, f"diagnose: {eff.name}"), 1.0)
-        doses[eff.name] = (p.name, now, dose)
+    cand = {eff.name: sens(obs, 1.0) for eff, obs in zip(candidates, observed[1 + len(own):], strict=True)}
     sc = lm_scores(y, X, cand)
     m = int(sc["testable"].sum())
     threshold = alpha / m if m else alpha
@@ -863,22 +963,22 @@ def synthesize(ev: Evaluator, values: dict, out: str | Path, noise: float = 0.0,
     factors = {}
     blocks: dict[str, list[pd.DataFrame]] = {"cyclic": [], "monotonic": []}
     several = ev.settings.specimens > 1
-    for test in ev.plan:
-        for j in range(ev.settings.specimens):  # one measured test per specimen
-            seed = ev.settings.seed + j
-            rec = ev.run_test(values, test, seed, "synthesize")
-            ev.records.append({"evaluation": 1, "knobs": json.dumps(values, sort_keys=True),
-                               **{k: v for k, v in rec.items() if k != "backbone"}})
-            ts = pd.read_csv(ev.root / rec["run_dir"] / "timeseries.csv")
-            cols = ["t_s", "eps_zz_pct", "q_kPa", "p_kPa"] if test.kind == "cyclic" else \
-                ["eps_zz_pct", "q_kPa", "eps_v_pct", "p_kPa"]
-            t = ts[cols].copy()
-            tid = f"{test.test_id}-s{seed}" if several else test.test_id
-            factors[tid] = float(np.exp(rng.normal(0.0, noise))) if noise > 0 else 1.0
-            t["q_kPa"] *= factors[tid]
-            t.insert(0, "test_id", tid)
-            t["p0_kPa"] = test.p0_kPa
-            blocks[test.kind].append(t)
+    # one measured test per specimen, all run on the executor at once
+    tasks = [(values, test, ev.settings.seed + j, "synthesize")
+             for test in ev.plan for j in range(ev.settings.specimens)]
+    for (_, test, seed, _), rec in zip(tasks, ev.run_tests(tasks), strict=True):
+        ev.records.append({"evaluation": 1, "knobs": json.dumps(values, sort_keys=True),
+                           **{k: v for k, v in rec.items() if k != "backbone"}})
+        ts = pd.read_csv(ev.root / rec["run_dir"] / "timeseries.csv")
+        cols = ["t_s", "eps_zz_pct", "q_kPa", "p_kPa"] if test.kind == "cyclic" else \
+            ["eps_zz_pct", "q_kPa", "eps_v_pct", "p_kPa"]
+        t = ts[cols].copy()
+        tid = f"{test.test_id}-s{seed}" if several else test.test_id
+        factors[tid] = float(np.exp(rng.normal(0.0, noise))) if noise > 0 else 1.0
+        t["q_kPa"] *= factors[tid]
+        t.insert(0, "test_id", tid)
+        t["p0_kPa"] = test.p0_kPa
+        blocks[test.kind].append(t)
     ev.save_records()
     written = []
     out.mkdir(parents=True, exist_ok=True)

@@ -44,6 +44,7 @@ import numpy as np
 import pandas as pd
 
 from .config import SECTIONS, ConfigError, _check, _suggest, from_dict
+from .executor import DaskExecutor, ProcessExecutor, cpu_count, is_broken
 from .psd import Grading, GradingError, ottawa_f65, ottawa_f65_cov, random_grading, read_grading
 
 if sys.version_info >= (3, 11):
@@ -577,95 +578,6 @@ def _execute(path: Path, job: dict, retry_failed: bool) -> dict:
     return campaign_row(path)
 
 
-# --- executors -------------------------------------------------------------------------------------
-
-def _worker_init(parent: int) -> None:
-    """Pool workers die with the campaign process (even after a SIGKILL of it)."""
-    import threading
-
-    def watch():
-        while True:
-            time.sleep(0.5)
-            if os.getppid() != parent:
-                os._exit(70)
-
-    threading.Thread(target=watch, daemon=True, name="liqdem-parent-watch").start()
-
-
-def cpu_count() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover
-        return os.cpu_count() or 1
-
-
-class ProcessExecutor:
-    """A local pool of worker processes (spawned: safe next to the progress display's thread)."""
-
-    backend = "processes"
-
-    def __init__(self, workers: int):
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        self.workers = workers
-        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                        initializer=_worker_init, initargs=(os.getpid(),))
-
-    def submit(self, fn, *args, key: str = ""):
-        return self.pool.submit(fn, *args)
-
-    def wait(self, pending: set, timeout: float):
-        from concurrent.futures import FIRST_COMPLETED, wait
-
-        done, rest = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
-        return done, rest
-
-    def cancel(self, pending) -> None:
-        self.pool.shutdown(wait=False, cancel_futures=True)
-
-    def close(self) -> None:
-        self.pool.shutdown(wait=True)
-
-
-class DaskExecutor:
-    """Runs on a Dask distributed cluster (``--scheduler ADDRESS``); the campaign folder must be on a
-    file system that the workers share."""
-
-    backend = "dask"
-
-    def __init__(self, address: str):
-        try:
-            import distributed
-        except ImportError:
-            raise CampaignError("--scheduler needs Dask distributed: pip install 'liqdem[dask]'") from None
-        self.distributed = distributed
-        try:
-            self.client = distributed.Client(address, timeout="20s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise CampaignError(f"--scheduler {address}: cannot connect ({exc})") from None
-        workers = self.client.scheduler_info().get("workers", {})
-        self.workers = max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
-
-    def submit(self, fn, *args, key: str = ""):
-        import uuid
-
-        return self.client.submit(fn, *args, key=f"liqdem-{key}-{uuid.uuid4().hex[:8]}", pure=False)
-
-    def wait(self, pending: set, timeout: float):
-        try:
-            res = self.distributed.wait(list(pending), timeout=timeout, return_when="FIRST_COMPLETED")
-        except (TimeoutError, self.distributed.TimeoutError):
-            return set(), pending
-        return set(res.done), set(res.not_done)
-
-    def cancel(self, pending) -> None:
-        self.client.cancel(list(pending))
-
-    def close(self) -> None:
-        self.client.close()
-
-
 # --- a campaign ------------------------------------------------------------------------------------
 
 def summary_rows(camp: Campaign, out: Path, live: bool = False) -> dict[str, dict]:
@@ -813,7 +725,7 @@ def _run_locked(camp, out, workers, scheduler, retry_failed, progress, tick_s) -
                 try:
                     row = f.result()
                 except Exception as exc:  # the executor failed, not the run (which records its failures)
-                    if _is_broken(exc):
+                    if is_broken(exc):
                         raise CampaignAborted(f"a worker process died ({type(exc).__name__}: {exc}); "
                                               f"{len(pending) + 1} run(s) unfinished, rerun to continue") from exc
                     row = _record_lost(out / RUNS_DIR / s.run_id, camp.job(s, out), exc)
@@ -834,12 +746,6 @@ def _run_locked(camp, out, workers, scheduler, retry_failed, progress, tick_s) -
             ex.close()
     return CampaignResult(out, list(rows.values()), state["ran"], skipped, time.perf_counter() - t0,
                           ex.workers, ex.backend)
-
-
-def _is_broken(exc: BaseException) -> bool:
-    from concurrent.futures.process import BrokenProcessPool
-
-    return isinstance(exc, BrokenProcessPool)
 
 
 def _record_lost(path: Path, job: dict, exc: BaseException) -> dict:

@@ -42,6 +42,25 @@ def _settings_options(fn):
     return fn
 
 
+def executor_options(fn):
+    """--workers and --scheduler: where the DEM runs of an evaluation go (all at once)."""
+    fn = click.option("--scheduler", metavar="ADDRESS",
+                      help="run the DEM runs on a Dask distributed cluster (tcp://host:8786); the folders must be "
+                           "on a file system its workers share")(fn)
+    return click.option("--workers", type=click.IntRange(min=1),
+                        help="DEM runs at once, in local worker processes [all cores]; the results are the same "
+                             "on any number")(fn)
+
+
+def executor_of(workers: int | None, scheduler: str | None):
+    """The executor of --workers / --scheduler (exit 2 when it cannot be had)."""
+    from .executor import make_executor
+
+    if workers and scheduler:
+        raise _bad("--workers and --scheduler: the cluster's workers run the DEM runs; give one of them")
+    return _guard(make_executor, workers, scheduler)
+
+
 def _settings(given: dict, start: dict | None = None):
     from .calibration import Settings
 
@@ -146,9 +165,10 @@ def _cost_line(cost: dict) -> str:
 @click.option("--units", multiple=True, metavar="NAME=UNIT,...", help="as for liqdem compare")
 @click.option("--force", is_flag=True, help="replace a calibration folder")
 @click.option("-q", "--quiet", is_flag=True, help="no line per DEM run")
+@executor_options
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
 def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, knobs, rounds, max_evals, sigma,
-                  kind, columns, units, force, quiet, fmt, **settings):
+                  kind, columns, units, force, quiet, workers, scheduler, fmt, **settings):
     """Fit DEM parameters to measurements by real DEM runs (scipy least squares).
 
     Every measured test is run in the DEM at its condition (smaller specimens and faster loading
@@ -251,10 +271,12 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
             (Path(output) / stale).unlink(missing_ok=True)
     for n in (*plan_notes, *step_notes, *meas.notes):
         _note(n)
+    executor = executor_of(workers, scheduler)
     ev = K.Evaluator(output, base, sets_done, plan, message=None if quiet else (lambda s: _echo(f"  run {s}")),
-                     delta_f=cfg.cyclic.delta_f)
+                     delta_f=cfg.cyclic.delta_f, executor=executor)
     _echo(f"{len(plan)} tests x {sets_done.specimens} specimens of {sets_done.particles} particles, rate x"
-          f"{sets_done.rate_factor:g}; steps: " + "; ".join(s.name for s in steps))
+          f"{sets_done.rate_factor:g}; steps: " + "; ".join(s.name for s in steps)
+          + f"; {executor.workers} worker(s) ({executor.backend})")
 
     def on_step(row):
         _echo(f"step {row['step']}: weighted rms {row['rms_before']:.3g} -> {row['rms_after']:.3g}, BIC "
@@ -269,6 +291,8 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
         else:
             run.update(status="failed", reason=str(exc.message))
         raise
+    finally:
+        executor.close()
     fitted = list(dict.fromkeys(n for s in steps for n in s.knobs))
     before = K.criteria(cal.start["weighted"], 0)  # every observable, not only a step's
     after = K.criteria(cal.residuals["weighted"], len(fitted))
@@ -294,7 +318,7 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
     _emit(rows, fmt, "calibration steps (weighted residuals)")
 
 
-def _at_measurements(model_spec, measurements, kind, columns, units):
+def _at_measurements(model_spec, measurements, kind, columns, units, executor=None):
     """A calibration folder set up to run at other measurements: (values, fitted knobs, sigma, model config,
     measurements, plan, measured observables, evaluator appending to the folder's record)."""
     from . import calibration as K
@@ -308,17 +332,22 @@ def _at_measurements(model_spec, measurements, kind, columns, units):
         _note(n)
     measured = _guard(K.measured_observables, meas, plan, cfg.cyclic.delta_f)
     ev = K.Evaluator(model_spec, base, settings, plan, message=lambda s: _echo(f"  run {s}"),
-                     delta_f=cfg.cyclic.delta_f, append=True)
+                     delta_f=cfg.cyclic.delta_f, append=True, executor=executor)
     return values, fitted, sig, cfg, meas, plan, measured, ev
 
 
-def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, figures=None) -> None:
+def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, figures=None, workers=None,
+                scheduler=None) -> None:
     """``liqdem compare CALIBRATION MEASUREMENTS``: the DEM model run at the measured tests."""
     from . import calibration as K
 
-    values, fitted, sig, cfg, meas, plan, measured, ev = _at_measurements(model_spec, measurements, kind, columns,
-                                                                          units)
-    res = K.residuals(measured, _run(ev.observe, values, "compare"), sig)
+    executor = executor_of(workers, scheduler)
+    try:
+        values, fitted, sig, cfg, meas, plan, measured, ev = _at_measurements(model_spec, measurements, kind,
+                                                                              columns, units, executor)
+        res = K.residuals(measured, _run(ev.observe, values, "compare"), sig)
+    finally:
+        executor.close()
     crit = K.criteria(res["weighted"], len(fitted))
     by = K.summary_by_observable(res)
     _echo(f"model: DEM calibration {model_spec} ({', '.join(f'{k} = {v:.4g}' for k, v in values.items())})")
@@ -348,16 +377,23 @@ def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, f
         _emit(_records(by), fmt, "DEM model against the measurements, by observable")
 
 
-def dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidates, dose, fmt) -> None:
+def dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidates, dose, fmt, workers=None,
+                 scheduler=None) -> None:
     """``liqdem diagnose CALIBRATION MEASUREMENTS``: finite-difference sensitivities of real runs."""
     from . import calibration as K
 
-    values, own, sig, cfg, meas, plan, measured, ev = _at_measurements(model_spec, measurements, kind, columns, units)
-    names = [c.strip() for c in candidates.split(",") if c.strip()] if candidates else None
-    cands = _guard(K.candidates_of, cfg, names)
-    _echo(f"model: DEM calibration {model_spec}; own knobs {', '.join(own)}; candidates "
-          f"{', '.join(c.name for c in cands)}; {len(plan)} tests, {1 + len(own) + len(cands)} evaluations")
-    d = _run(K.diagnose_dem, ev, measured, values, own, cands, dose, alpha, sig)
+    executor = executor_of(workers, scheduler)
+    try:
+        values, own, sig, cfg, meas, plan, measured, ev = _at_measurements(model_spec, measurements, kind, columns,
+                                                                           units, executor)
+        names = [c.strip() for c in candidates.split(",") if c.strip()] if candidates else None
+        cands = _guard(K.candidates_of, cfg, names)
+        _echo(f"model: DEM calibration {model_spec}; own knobs {', '.join(own)}; candidates "
+              f"{', '.join(c.name for c in cands)}; {len(plan)} tests, {1 + len(own) + len(cands)} evaluations; "
+              f"{executor.workers} worker(s) ({executor.backend})")
+        d = _run(K.diagnose_dem, ev, measured, values, own, cands, dose, alpha, sig)
+    finally:
+        executor.close()
     for line in d.explanation:
         _echo(line)
     _echo(_cost_line(ev.cost()))
@@ -366,7 +402,7 @@ def dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidat
 
 
 def dem_synth(output, config_path, sets, effect_specs, pressures, strains, cycles, monotonic, seed, noise, force,
-              fmt, settings) -> None:
+              fmt, settings, workers=None, scheduler=None) -> None:
     """``liqdem synth --level dem``: measurement files made by DEM runs with hidden effects."""
     from . import calibration as K
     from . import dem_effects  # noqa: F401
@@ -394,9 +430,13 @@ def dem_synth(output, config_path, sets, effect_specs, pressures, strains, cycle
         for p in eff.params:
             values[f"{eff.name}.{p.name}"] = vals[p.name]
     plan = K.synthetic_plan(pressures, strains, cycles, monotonic)
-    ev = K.Evaluator(out / "dem", base, sets_done, plan, message=lambda s: _echo(f"  run {s}"),
-                     delta_f=cfg.cyclic.delta_f)
-    files = _run(K.synthesize, ev, values, out, noise, seed)
+    executor = executor_of(workers, scheduler)
+    try:
+        ev = K.Evaluator(out / "dem", base, sets_done, plan, message=lambda s: _echo(f"  run {s}"),
+                         delta_f=cfg.cyclic.delta_f, executor=executor)
+        files = _run(K.synthesize, ev, values, out, noise, seed)
+    finally:
+        executor.close()
     _echo(f"wrote {', '.join(str(f.name) for f in files)} and truth.toml in {output} (DEM runs in {out / 'dem'})")
     _echo(_cost_line(ev.cost()))
     _emit([{"folder": str(output), "tests": len(plan), "effects": ", ".join(f"{k} = {v:g}" for k, v in values.items())

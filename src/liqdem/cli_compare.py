@@ -16,6 +16,7 @@ from pathlib import Path
 import click
 
 from .cli_analysis import CENSORED, FORMATS, MODEL_NAMES, _bad, _emit, _guard, _note, _records
+from .cli_calibrate import executor_options
 
 KINDS = ("wohler", "cyclic", "monotonic")
 
@@ -115,9 +116,10 @@ def _figures_note(paths):
 @click.option("--per-test", is_flag=True, help="one row per test and observable instead of the breakdown")
 @click.option("--figures", type=click.Path(), help="folder for the figures [see above]")
 @click.option("--no-figures", is_flag=True, help="write no figures")
+@executor_options
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
 def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns, units, with_effects, save,
-                per_test, figures, no_figures, fmt):
+                per_test, figures, no_figures, workers, scheduler, fmt):
     """Compare MODEL with MEASUREMENTS: where does it fail?
 
     The same observables are extracted from both: N_U (error ln(measured/model)), the Wöhler slope per
@@ -147,7 +149,9 @@ def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns
             raise _bad("--with and --save refit a fatigue model; for a calibration folder add an effect with "
                        "liqdem calibrate --start MODEL --with EFFECT")
         return dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt,
-                           _figures_dir(model_spec, measurements, figures, no_figures))
+                           _figures_dir(model_spec, measurements, figures, no_figures), workers, scheduler)
+    if workers or scheduler:
+        raise _bad("--workers, --scheduler: only for a calibration folder as MODEL (DEM runs)")
     _all_levels()
     out = _figures_dir(model_spec, measurements, figures, no_figures)
     save_path = _check_save(save)
@@ -214,9 +218,10 @@ def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns
                                                          "the model lacks]")
 @click.option("--dose", type=float, default=0.5, show_default=True,
               help="calibration MODEL: the finite-difference dose, a fraction of each effect's typical dose")
+@executor_options
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
 def diagnose_cmd(model_spec, measurements, wohler, group, censored, kind, columns, units, alpha, candidates, dose,
-                 fmt):
+                 workers, scheduler, fmt):
     """Which physical effect does MODEL lack? Rank the candidate effects by what they explain.
 
     Each effect of the registry that the model lacks (liqdem effects) is scored against the residual
@@ -243,9 +248,12 @@ def diagnose_cmd(model_spec, measurements, wohler, group, censored, kind, column
     if not 0 < alpha < 1:
         raise _bad(f"--alpha {alpha:g}: allowed > 0 and < 1")
     if is_calibration(model_spec):
-        return dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidates, dose, fmt)
+        return dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidates, dose, fmt, workers,
+                            scheduler)
     if candidates:
         raise _bad("--candidates: only for a calibration folder as MODEL (DEM level)")
+    if workers or scheduler:
+        raise _bad("--workers, --scheduler: only for a calibration folder as MODEL (DEM runs)")
     model, meas = _load(model_spec, measurements, kind, columns, units, wohler, group, censored)
     rep = _guard(C.diagnose, model, meas, alpha=alpha)
     _notes(model, meas)
@@ -304,10 +312,11 @@ def _floats(text, option):
               help="--level dem: tests per condition, one per specimen (seeds SEED, SEED+1, ...) [1]")
 @click.option("--void-ratio-tolerance", type=float, default=None, help="--level dem: |e - target| [0.02]")
 @click.option("--force", is_flag=True, help="write into a folder that is not empty")
+@executor_options
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
 def synth_cmd(model_spec, output, effect_specs, noise_given, n_tests, seed, pressures, strains, curves, theta_sd,
               wohler, group, level, config_path, sets, cycles, monotonic, particles, rate_factor, specimens,
-              void_ratio_tolerance, force, fmt):
+              void_ratio_tolerance, force, workers, scheduler, fmt):
     """Synthetic measurements with hidden effects, to test compare and diagnose.
 
     Wöhler points (wohler.csv) from MODEL (default the paper's Table 7 eps model at 100 kPa) with the
@@ -335,7 +344,9 @@ def synth_cmd(model_spec, output, effect_specs, noise_given, n_tests, seed, pres
                     "specimens": specimens}
         return dem_synth(output, config_path, sets, effect_specs, _floats(pressures, "--pressures") or [100.0],
                          _floats(strains, "--strains") or [0.1], cycles, monotonic, seed,
-                         0.0 if noise_given is None else noise_given, force, fmt, settings)
+                         0.0 if noise_given is None else noise_given, force, fmt, settings, workers, scheduler)
+    if workers or scheduler:
+        raise _bad("--workers, --scheduler: only at --level dem (the regression level runs no DEM)")
     if config_path or sets or monotonic or particles or rate_factor or specimens or void_ratio_tolerance:
         raise _bad("--config, --set, --monotonic, --particles, --rate-factor, --specimens, --void-ratio-tolerance: "
                    "only with --level dem")

@@ -1,0 +1,194 @@
+"""One executor for many independent DEM runs: a local pool of processes or a Dask cluster.
+
+``montecarlo``, ``calibrate``, ``diagnose`` and ``synth --level dem`` hand their runs to
+:func:`make_executor` (``--workers N``, all cores by default; ``--scheduler ADDRESS`` for a Dask
+distributed cluster, whose workers must share the file system of the run directories). Each run is
+a function of its arguments and writes its own run directory, so the results are the same in
+whatever order and on however many workers the runs go; :func:`run_all` returns them in the order
+submitted. With one worker and no scheduler the runs go one after another in this process.
+
+This module knows nothing of campaigns or calibrations (both import it).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+
+from .config import ConfigError
+
+
+class ExecutorError(ConfigError):
+    """An executor that cannot be had (no Dask, a scheduler that does not answer)."""
+
+
+def _worker_init(parent: int) -> None:
+    """Pool workers die with the process that started them (even after a SIGKILL of it)."""
+    import threading
+
+    def watch():
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(70)
+
+    threading.Thread(target=watch, daemon=True, name="liqdem-parent-watch").start()
+
+
+def cpu_count() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover
+        return os.cpu_count() or 1
+
+
+def is_broken(exc: BaseException) -> bool:
+    """Whether an exception says the pool itself died (a worker killed), not the run."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    return isinstance(exc, BrokenProcessPool)
+
+
+class SerialExecutor:
+    """The runs one after another in this process (one worker, no scheduler)."""
+
+    backend = "serial"
+    workers = 1
+
+    def submit(self, fn, *args, key: str = ""):
+        from concurrent.futures import Future
+
+        fut: Future = Future()
+        try:
+            fut.set_result(fn(*args))
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
+            if isinstance(exc, KeyboardInterrupt):
+                raise
+            fut.set_exception(exc)
+        return fut
+
+    def wait(self, pending: set, timeout: float):
+        return set(pending), set()
+
+    def cancel(self, pending) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class ProcessExecutor:
+    """A local pool of worker processes (spawned: safe next to the progress display's thread)."""
+
+    backend = "processes"
+
+    def __init__(self, workers: int):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.workers = workers
+        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                        initializer=_worker_init, initargs=(os.getpid(),))
+
+    def submit(self, fn, *args, key: str = ""):
+        return self.pool.submit(fn, *args)
+
+    def wait(self, pending: set, timeout: float):
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        done, rest = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
+        return done, rest
+
+    def cancel(self, pending) -> None:
+        self.pool.shutdown(wait=False, cancel_futures=True)
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True)
+
+
+class DaskExecutor:
+    """Runs on a Dask distributed cluster (``--scheduler ADDRESS``); the run directories must be on a
+    file system that the workers share."""
+
+    backend = "dask"
+
+    def __init__(self, address: str):
+        try:
+            import distributed
+        except ImportError:
+            raise ExecutorError("--scheduler needs Dask distributed: pip install 'liqdem[dask]'") from None
+        self.distributed = distributed
+        try:
+            self.client = distributed.Client(address, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ExecutorError(f"--scheduler {address}: cannot connect ({exc})") from None
+        workers = self.client.scheduler_info().get("workers", {})
+        self.workers = max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
+
+    def submit(self, fn, *args, key: str = ""):
+        import uuid
+
+        return self.client.submit(fn, *args, key=f"liqdem-{key}-{uuid.uuid4().hex[:8]}", pure=False)
+
+    def wait(self, pending: set, timeout: float):
+        try:
+            res = self.distributed.wait(list(pending), timeout=timeout, return_when="FIRST_COMPLETED")
+        except (TimeoutError, self.distributed.TimeoutError):
+            return set(), pending
+        return set(res.done), set(res.not_done)
+
+    def cancel(self, pending) -> None:
+        self.client.cancel(list(pending))
+
+    def close(self) -> None:
+        self.client.close()
+
+
+def make_executor(workers: int | None = None, scheduler: str | None = None, jobs: int | None = None):
+    """The executor of ``--workers`` / ``--scheduler``: Dask when a scheduler is given, else a pool of
+    ``workers`` processes (all cores when None; never more than ``jobs``), or this process alone for
+    one worker."""
+    if workers is not None and workers < 1:
+        raise ExecutorError(f"--workers {workers}: allowed: an integer >= 1")
+    if scheduler:
+        return DaskExecutor(scheduler)
+    n = workers or cpu_count()
+    if jobs is not None:
+        n = min(n, max(jobs, 1))
+    return SerialExecutor() if n == 1 else ProcessExecutor(n)
+
+
+def run_all(executor, fn: Callable, args: Sequence[tuple], keys: Sequence[str] | None = None,
+            on_done: Callable | None = None) -> list:
+    """``[fn(*a) for a in args]`` on the executor, in the order given. The first run that raises
+    cancels the rest and is raised here, once the runs in flight have ended (each keeps what it
+    wrote: a rerun reads it back). ``on_done(i, result)`` as each ends."""
+    futures = {}
+    for i, a in enumerate(args):
+        futures[executor.submit(fn, *a, key=keys[i] if keys else str(i))] = i
+    results: list = [None] * len(futures)
+    pending = set(futures)
+    error: BaseException | None = None
+    try:
+        while pending:
+            done, pending = executor.wait(pending, timeout=1.0)
+            for fut in done:
+                i = futures[fut]
+                try:
+                    results[i] = fut.result()
+                except BaseException as exc:  # noqa: BLE001 - raised below, after the others
+                    if error is None:
+                        error = exc
+                        executor.cancel(pending)
+                    continue
+                if on_done:
+                    on_done(i, results[i])
+            if error is not None and executor.backend == "processes":
+                break
+    except KeyboardInterrupt:
+        executor.cancel(pending)
+        raise
+    if error is not None:
+        raise error
+    return results
