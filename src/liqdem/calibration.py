@@ -339,6 +339,13 @@ def _prepare_job(cfg: dict) -> tuple[str, str | None]:
         return "", str(exc)
 
 
+def _simulated_s(kind: str, cfg: dict) -> float:
+    """The simulated time of a DEM test (s): its cycles over the frequency, or its strain over the rate."""
+    if kind == "cyclic":
+        return cfg["cyclic"]["max_cycles"] / cfg["cyclic"]["frequency_Hz"]
+    return cfg["monotonic"]["strain_pct"] / cfg["monotonic"]["rate_pct_s"]
+
+
 def _run_job(kind: str, cfg: dict, specimen: str, path: str) -> None:
     """In a worker: one DEM test into its run directory (a cyclic one interrupted is resumed from its
     checkpoint); a diverged run is recorded as failed in its run.toml."""
@@ -484,8 +491,10 @@ class Evaluator:
                                  f"{test.strain_pct:g} %, seed {used}")
                 jobs[str(path)] = (test.kind, cfg.to_dict(), spec_path, str(path))
             planned.append((test, cfg, used, name, path, reused, purpose))
+        # the longest first (simulated time: steps, for the same time step), so that the workers end together
+        order = sorted(jobs, key=lambda p: -_simulated_s(jobs[p][0], jobs[p][1]))
         t0 = time.perf_counter()
-        run_all(self.executor, _run_job, list(jobs.values()), keys=[Path(p).name for p in jobs])
+        run_all(self.executor, _run_job, [jobs[p] for p in order], keys=[Path(p).name for p in order])
         elapsed = time.perf_counter() - t0
         out = []
         for test, cfg, used, name, path, reused, purpose in planned:
