@@ -99,12 +99,11 @@ def test_hidden_hertz_is_named_and_calibrated_away(tmp_path, cache):
     assert fitted.material.young_Pa == pytest.approx(6e8, rel=0.1)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known failure since the SIMD contact law changed the rounding, and so every 300-particle "
-    "packing: in this realization the baseline model's error is 0.65 (1.04 before), one measured "
-    "cyclic test is censored at 6 cycles, and diagnose ranks saturation 4th of 5 (LM 2.3, p = 0.13; "
-    "hertz first at p = 0.014, nothing significant); a hidden S = 0.99 ranks it 4th as well. A "
-    "single twin realization of 300 particles is too weak a test of this effect; see the issue-4 note"))
+# One twin realization (seed 1 on both sides) of 300 particles. With the draws of the AVX-512
+# machine this suite was first written on it failed (saturation ranked 4th of 5, nothing
+# significant); with the draws by IEEE basic operations (the same on every CPU now) it passes. So it
+# holds for some realizations and not others: a sweep over data seeds with independent specimens is
+# the test it needs (issue 18, not yet done).
 def test_hidden_partial_saturation_is_named_and_calibrated_away(tmp_path, cache):
     before, after, noise, steps, out, withit = _twin(
         tmp_path, cache, "saturation:saturation=0.995", {"saturation.saturation": 0.995},
