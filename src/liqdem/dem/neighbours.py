@@ -44,6 +44,10 @@ BUILD_OVERFLOW = -1
 BUILD_CELL_TOO_SMALL = -2
 
 
+class CellTooSmall(ValueError):
+    """The periodic cell is narrower than one neighbour-search radius (2 r_max + skin)."""
+
+
 @jit
 def _key(j, n0, n1, n2):
     return j * 4096 + (n0 + 8) * 256 + (n1 + 8) * 16 + (n2 + 8)
@@ -580,7 +584,7 @@ class PairList:
             start = np.empty(self.n + 1, dtype=np.int64)
             count = build_pairs(s, r, H, skin, pi, pj, shift, start)
             if count == BUILD_CELL_TOO_SMALL:
-                raise ValueError(
+                raise CellTooSmall(
                     "periodic cell narrower than one neighbour-search radius (2 r_max + skin): "
                     "too few particles for this grading"
                 )

@@ -26,7 +26,7 @@ import numpy as np
 from ..config import Config, ConfigError
 from ..dem import System, fabric_record, material_vector, stress_control
 from ..dem.engine import C_MAXRATE, C_TARGET
-from ..dem.neighbours import morton_order, random_gas, row_order
+from ..dem.neighbours import CellTooSmall, morton_order, random_gas, row_order
 from ..psd import Grading, ottawa_f65, read_grading, specimen_statistics
 
 Progress = Callable[[str, dict], None]
@@ -272,6 +272,16 @@ def _reduce_friction(system: System, ctrl: np.ndarray, consolidation, cfg: Confi
 
 def prepare(cfg: Config, progress: Progress | None = None) -> PreparedSpecimen:
     """Make the specimen that ``cfg.sample`` describes; raises PreparationError if impossible."""
+    try:
+        return _prepare(cfg, progress)
+    except CellTooSmall as exc:  # a cell that K0 consolidation (or a small draw) narrows too far
+        raise PreparationError(
+            f"sample.particles = {cfg.sample.particles}: {exc} (sample.k0 = {cfg.sample.k0:g}); allowed: more "
+            f"particles"
+        ) from None
+
+
+def _prepare(cfg: Config, progress: Progress | None) -> PreparedSpecimen:
     sc = cfg.sample
     t_start = time.perf_counter()
     grading = grading_from_config(sc.grading)
