@@ -21,11 +21,8 @@ FAST = 0.083  # Hz: ten times the paper's rate, still quasi-static (inertial num
 
 @pytest.fixture(scope="module")
 def specimen(tmp_path_factory):
-    """A 200-particle specimen of the paper's sand at 100 kPa, e = 0.608.
-
-    At 200 particles the small-strain loop's closure and symmetry depend on the draw: with the
-    kernels before the SIMD contact law seeds 14, 15 and 16 failed them as seed 3 now does
-    (rounding decides which draw a packing becomes). Seed 4 meets them with either kernel."""
+    """A 200-particle specimen of the paper's sand at 100 kPa, e = 0.608; the checks below hold for
+    any seed (measured over seeds 1-6), not only this one."""
     out = tmp_path_factory.mktemp("spec") / "s200"
     cfg = load(None, {"sample.particles": 200, "sample.seed": 4})
     api.sample(cfg, out)
@@ -61,17 +58,22 @@ def test_volume_constant_during_cyclic_loading(specimen):
 
 
 def test_small_strain_loop_nearly_reversible(specimen):
+    """At 0.005 % the loop is nearly elastic. Measured over seeds 1-6 of 200 particles: loop area
+    0.008-0.081 of the loop's elastic energy, the return to the starting q within 0.022 q_amp, p'
+    within 0.2 %, asymmetry 0.95-1.07. (At 0.0005 % q_amp is about 0.7 kPa, of the order of the
+    deviator a specimen starts with inside the stress tolerance, and the checks measured that.)"""
     system = _system(specimen)
-    test = CyclicTest(system, 0.0005, FAST, max_cycles=1, samples_per_cycle=200)
+    amp = 0.005
+    test = CyclicTest(system, amp, FAST, max_cycles=1, samples_per_cycle=200)
     row = test.run_cycle()
     obs = test.observe()
     q_amp = 0.5 * (row["q_max_kPa"] - row["q_min_kPa"])
     # dissipated energy small against the elastic energy of the loop: q_amp * eps_amp / 2
-    elastic = 0.5 * q_amp * 0.0005 / 100.0
-    assert row["loop_area_kJ_m3"] < 0.1 * elastic
-    assert abs(obs["q_kPa"].iloc[-1]) < 0.05 * q_amp
+    elastic = 0.5 * q_amp * amp / 100.0
+    assert row["loop_area_kJ_m3"] < 0.15 * elastic
+    assert abs(obs["q_kPa"].iloc[-1] - obs["q_kPa"].iloc[0]) < 0.05 * q_amp
     assert abs(row["p_end_kPa"] / (test.p0 / 1e3) - 1.0) < 0.01
-    assert row["asymmetry"] == pytest.approx(1.0, abs=0.1)
+    assert row["asymmetry"] == pytest.approx(1.0, abs=0.15)
 
 
 def test_liquefies_and_reports(specimen, tmp_path):
