@@ -61,7 +61,8 @@ def main(argv=None) -> int:
         for w in args.workers[1:]:
             same = all((folders[w] / n).read_bytes() == (folders[first] / n).read_bytes()
                        for n in ("steps.csv", "residuals.csv", "calibrated.toml"))
-            ev = [pd.read_csv(folders[k] / "evaluations.csv").drop(columns=["wall_s", "elapsed_s"]) for k in (first, w)]
+            ev = [pd.read_csv(folders[k] / "evaluations.csv").drop(columns=["wall_s", "batch_wall_s"])
+                  for k in (first, w)]
             same = same and ev[0].equals(ev[1])
             print(f"workers {w} against {first}: speed-up {walls[first] / walls[w]:.2f}, results "
                   f"{'the same' if same else 'DIFFERENT'}")

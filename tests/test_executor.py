@@ -35,13 +35,28 @@ def test_results_come_in_the_order_submitted():
 
 
 @pytest.mark.parametrize("make", [SerialExecutor, lambda: ProcessExecutor(2)])
-def test_the_first_error_is_raised(make):
+def test_the_first_error_is_raised_and_the_executor_still_works(make):
     ex = make()
     try:
         with pytest.raises(ValueError, match="run 2 failed"):
             run_all(ex, _fails_on, [(1, 2), (2, 2), (3, 2)])
+        assert run_all(ex, _fails_on, [(4, 2), (5, 2)]) == [4, 5]  # the next batch runs
     finally:
         ex.close()
+
+
+def test_serial_runs_stop_at_the_first_error():
+    ran = []
+
+    def note(x):
+        ran.append(x)
+        if x == 2:
+            raise ValueError("two")
+        return x
+
+    with pytest.raises(ValueError, match="two"):
+        run_all(SerialExecutor(), note, [(1,), (2,), (3,)])
+    assert ran == [1, 2]
 
 
 def test_make_executor():
@@ -80,7 +95,7 @@ def test_a_calibration_is_the_same_on_one_and_two_workers(tmp_path, monkeypatch)
     for name in ("steps.csv", "residuals.csv"):
         a, b = (pd.read_csv(out[w] / name) for w in (1, 2))
         pd.testing.assert_frame_equal(a, b)
-    ev = [pd.read_csv(out[w] / "evaluations.csv").drop(columns=["wall_s", "elapsed_s"]) for w in (1, 2)]
+    ev = [pd.read_csv(out[w] / "evaluations.csv").drop(columns=["wall_s", "batch_wall_s"]) for w in (1, 2)]
     pd.testing.assert_frame_equal(*ev)
     assert (out[1] / "calibrated.toml").read_text() == (out[2] / "calibrated.toml").read_text()
 

@@ -380,7 +380,7 @@ class Evaluator:
                  message=None, delta_f: float | None = None, append: bool = False, executor=None):
         from .executor import SerialExecutor
 
-        self.root = Path(root)
+        self.root = Path(root).resolve()  # the workers (Dask's too) write the runs where this says
         self.executor = executor or SerialExecutor()
         self.base = base
         self.settings = settings.check()
@@ -431,21 +431,20 @@ class Evaluator:
         found: dict[tuple, tuple[str, int]] = {}
         why: dict[tuple, str] = {}
         for attempt in range(4):
-            todo = {k: v for k, v in wanted.items() if k not in found}
+            todo = {}  # key -> (seed used, the specimen's configuration as JSON)
+            for k, (values, test, seed) in wanted.items():
+                if k not in found:
+                    use = self._seeds.get(k, seed) + 1000 * attempt
+                    cfg = self.specimen_config(self.test_config(values, test, use)).to_dict()
+                    todo[k] = (use, json.dumps(cfg, sort_keys=True))
             if not todo:
                 break
-            jobs: dict[str, tuple] = {}  # one preparation per distinct specimen configuration
-            for k, (values, test, seed) in todo.items():
-                use = self._seeds.get(k, seed) + 1000 * attempt
-                cfg = self.specimen_config(self.test_config(values, test, use)).to_dict()
-                jobs.setdefault(json.dumps(cfg, sort_keys=True), (cfg,))
-            order = list(jobs)
-            done = dict(zip(order, run_all(self.executor, _prepare_job, [jobs[j] for j in order],
+            order = list(dict.fromkeys(j for _, j in todo.values()))  # one preparation per configuration
+            done = dict(zip(order, run_all(self.executor, _prepare_job, [(json.loads(j),) for j in order],
                                            keys=[f"specimen-{i}" for i in range(len(order))]), strict=True))
-            for k, (values, test, seed) in todo.items():
-                use = self._seeds.get(k, seed) + 1000 * attempt
-                cfg = self.specimen_config(self.test_config(values, test, use)).to_dict()
-                path, err = done[json.dumps(cfg, sort_keys=True)]
+            for k, (use, j) in todo.items():
+                values, test, seed = wanted[k]
+                path, err = done[j]
                 if path:
                     found[k] = (path, use)
                     if use != seed and k not in self._seeds and self.message:
@@ -453,11 +452,12 @@ class Evaluator:
                                      f"for it")
                     self._seeds[k] = use
                 else:
-                    why[k] = err
+                    why[k] = (use, err)
         for k, (_values, test, seed) in wanted.items():
             if k not in found:
+                last, err = why[k]
                 raise RunFailed(f"test {test.test_id}: no specimen of {self.settings.particles} particles "
-                                f"at {test.p0_kPa:g} kPa could be made (seeds {seed}..{seed + 3000}): {why[k]}")
+                                f"at {test.p0_kPa:g} kPa could be made (seeds {seed} to {last}): {err}")
         return found
 
     # the DEM runs
@@ -508,7 +508,7 @@ class Evaluator:
                 raise RunFailed(f"test {test.test_id}: the DEM run {path} ended {doc.get('status')}: "
                                 f"{doc.get('reason', '')}")
             rec.update(self._observe_run(path, test, cfg))
-            rec["elapsed_s"] = elapsed if not reused else 0.0
+            rec["batch_wall_s"] = elapsed if not reused else 0.0  # the batch's, shared by its new runs
             out.append(rec)
         return out
 
@@ -574,7 +574,7 @@ class Evaluator:
     def save_records(self) -> None:
         from .store import write_csv
 
-        table = pd.DataFrame(self.records).reindex(columns=EVAL_COLUMNS + ["elapsed_s"])
+        table = pd.DataFrame(self.records).reindex(columns=EVAL_COLUMNS + ["batch_wall_s"])
         if self.previous is not None:
             table = pd.concat([self.previous.reindex(columns=table.columns), table], ignore_index=True)
         write_csv(self.root / "evaluations.csv", table)

@@ -127,10 +127,16 @@ def _run(fn, *args, **kwargs):
     from .calibration import RunFailed
     from .cli import RunFailed as Failed
 
+    from .executor import is_broken
+
     try:
         return _guard(fn, *args, **kwargs)
     except RunFailed as exc:
         raise Failed(str(exc)) from None
+    except Exception as exc:
+        if is_broken(exc):  # a worker process died (killed, out of memory): the runs it finished are kept
+            raise Failed(f"a worker process died ({exc}); run the command again to go on") from None
+        raise
 
 
 def _echo(line: str) -> None:
@@ -181,7 +187,7 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
     from . import calibration as K
     from .config import load, parse_set
     from .effects import parse_spec
-    from .store import RunDir, _plain, write_atomic, write_csv
+    from .store import _plain, write_atomic, write_csv
 
     if rounds < 1:
         raise _bad(f"--rounds {rounds}: must be >= 1")
@@ -252,28 +258,13 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
               "start": str(start) if start else "", "values0": values, "settings": K.asdict(sets_done),
               "sigma": sig, "max_evals": max_evals, "model_hash": K._hash(base),
               "measured_hash": K._hash(measured.to_dict("list"))}
-    run = RunDir(output)
-    if run.exists() and not force:
-        doc = run.read()
-        if doc.get("kind") != "calibrate":
-            raise _bad(f"-o {output}: holds a {doc.get('kind')} run; choose another folder or pass --force")
-        if doc.get("status") == "complete":
-            raise _bad(f"-o {output}: holds a complete calibration; choose another folder or pass --force")
-        if json.dumps(_plain(doc.get("inputs", {})), sort_keys=True) != json.dumps(_plain(inputs), sort_keys=True):
-            raise _bad(f"-o {output}: holds an interrupted calibration of other inputs; pass --force to replace it")
-        run.update(status="running")
-        _echo(f"resuming the calibration in {output}: DEM runs done before are read back")
-    else:
-        from .config import from_dict
-
-        run = _guard(RunDir.create, output, "calibrate", from_dict(base), force=force, extra={"inputs": inputs})
-        for stale in ("calibrated.toml", "steps.csv", "residuals.csv", "evaluations.csv"):  # of a replaced one
-            (Path(output) / stale).unlink(missing_ok=True)
-    for n in (*plan_notes, *step_notes, *meas.notes):
-        _note(n)
-    executor = executor_of(workers, scheduler)
-    ev = K.Evaluator(output, base, sets_done, plan, message=None if quiet else (lambda s: _echo(f"  run {s}")),
-                     delta_f=cfg.cyclic.delta_f, executor=executor)
+    executor = executor_of(workers, scheduler)  # before anything is written: a bad --scheduler writes nothing
+    try:
+        run, ev = _open_run(output, force, inputs, base, plan_notes + step_notes + meas.notes, K, sets_done, plan,
+                            quiet, cfg, executor)
+    except BaseException:
+        executor.close()
+        raise
     _echo(f"{len(plan)} tests x {sets_done.specimens} specimens of {sets_done.particles} particles, rate x"
           f"{sets_done.rate_factor:g}; steps: " + "; ".join(s.name for s in steps)
           + f"; {executor.workers} worker(s) ({executor.backend})")
@@ -317,6 +308,35 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
                                "evaluations", "values"]])
     _emit(rows, fmt, "calibration steps (weighted residuals)")
 
+
+
+def _open_run(output, force, inputs, base, notes, K, sets_done, plan, quiet, cfg, executor):
+    """The calibration folder (a new one, or an interrupted one of the same inputs resumed) and its
+    evaluator."""
+    from .store import RunDir, _plain
+
+    run = RunDir(output)
+    if run.exists() and not force:
+        doc = run.read()
+        if doc.get("kind") != "calibrate":
+            raise _bad(f"-o {output}: holds a {doc.get('kind')} run; choose another folder or pass --force")
+        if doc.get("status") == "complete":
+            raise _bad(f"-o {output}: holds a complete calibration; choose another folder or pass --force")
+        if json.dumps(_plain(doc.get("inputs", {})), sort_keys=True) != json.dumps(_plain(inputs), sort_keys=True):
+            raise _bad(f"-o {output}: holds an interrupted calibration of other inputs; pass --force to replace it")
+        run.update(status="running")
+        _echo(f"resuming the calibration in {output}: DEM runs done before are read back")
+    else:
+        from .config import from_dict
+
+        run = _guard(RunDir.create, output, "calibrate", from_dict(base), force=force, extra={"inputs": inputs})
+        for stale in ("calibrated.toml", "steps.csv", "residuals.csv", "evaluations.csv"):  # of a replaced one
+            (Path(output) / stale).unlink(missing_ok=True)
+    for n in notes:
+        _note(n)
+    ev = K.Evaluator(output, base, sets_done, plan, message=None if quiet else (lambda s: _echo(f"  run {s}")),
+                     delta_f=cfg.cyclic.delta_f, executor=executor)
+    return run, ev
 
 def _at_measurements(model_spec, measurements, kind, columns, units, executor=None):
     """A calibration folder set up to run at other measurements: (values, fitted knobs, sigma, model config,

@@ -1,11 +1,14 @@
 """One executor for many independent DEM runs: a local pool of processes or a Dask cluster.
 
-``montecarlo``, ``calibrate``, ``diagnose`` and ``synth --level dem`` hand their runs to
-:func:`make_executor` (``--workers N``, all cores by default; ``--scheduler ADDRESS`` for a Dask
-distributed cluster, whose workers must share the file system of the run directories). Each run is
-a function of its arguments and writes its own run directory, so the results are the same in
-whatever order and on however many workers the runs go; :func:`run_all` returns them in the order
-submitted. With one worker and no scheduler the runs go one after another in this process.
+``montecarlo`` runs its campaign on a :class:`ProcessExecutor` or :class:`DaskExecutor` (always a
+pool, even of one process: a run killed takes only its worker with it); ``calibrate``, and
+``compare``, ``diagnose`` and ``synth`` at the DEM level, take theirs from :func:`make_executor`
+(``--workers N``, all cores by default; ``--scheduler ADDRESS`` for a Dask distributed cluster,
+whose workers must share the file system of the run directories and the specimen cache,
+``LIQDEM_CACHE``). Each run is a function of its arguments and writes its own run directory, so the
+results are the same in whatever order and on however many workers the runs go; :func:`run_all`
+returns them in the order submitted. With one worker and no scheduler the runs go one after
+another in this process.
 
 This module knows nothing of campaigns or calibrations (both import it).
 """
@@ -159,11 +162,13 @@ def make_executor(workers: int | None = None, scheduler: str | None = None, jobs
     return SerialExecutor() if n == 1 else ProcessExecutor(n)
 
 
-def run_all(executor, fn: Callable, args: Sequence[tuple], keys: Sequence[str] | None = None,
-            on_done: Callable | None = None) -> list:
+def run_all(executor, fn: Callable, args: Sequence[tuple], keys: Sequence[str] | None = None) -> list:
     """``[fn(*a) for a in args]`` on the executor, in the order given. The first run that raises
-    cancels the rest and is raised here, once the runs in flight have ended (each keeps what it
-    wrote: a rerun reads it back). ``on_done(i, result)`` as each ends."""
+    (in the order they end) stops the runs not yet started and is raised here once the runs in
+    flight have ended: each keeps what it wrote, and a rerun reads it back. On Ctrl-C the runs not
+    started are cancelled and the interrupt goes on."""
+    if executor.backend == "serial":  # one after another: nothing runs after the first error
+        return [fn(*a) for a in args]
     futures = {}
     for i, a in enumerate(args):
         futures[executor.submit(fn, *a, key=keys[i] if keys else str(i))] = i
@@ -174,18 +179,13 @@ def run_all(executor, fn: Callable, args: Sequence[tuple], keys: Sequence[str] |
         while pending:
             done, pending = executor.wait(pending, timeout=1.0)
             for fut in done:
-                i = futures[fut]
                 try:
-                    results[i] = fut.result()
-                except BaseException as exc:  # noqa: BLE001 - raised below, after the others
+                    results[futures[fut]] = fut.result()
+                except BaseException as exc:  # noqa: BLE001 - raised below, once the others have ended
                     if error is None:
                         error = exc
-                        executor.cancel(pending)
-                    continue
-                if on_done:
-                    on_done(i, results[i])
-            if error is not None and executor.backend == "processes":
-                break
+                        for other in pending:  # those not started; the running ones end
+                            other.cancel()
     except KeyboardInterrupt:
         executor.cancel(pending)
         raise
