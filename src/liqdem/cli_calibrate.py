@@ -126,7 +126,6 @@ def _run(fn, *args, **kwargs):
     """A call that runs the DEM: bad input exits 2, a DEM run that failed (diverged, no specimen) exits 1."""
     from .calibration import RunFailed
     from .cli import RunFailed as Failed
-
     from .executor import is_broken
 
     try:
