@@ -202,7 +202,9 @@ MIN_FRICTION_STEP_DEG = 0.01
 # The damping of the friction reduction after such a collapse, one path after another: at the
 # configured 0.2 a 150-particle packing near its threshold released its elastic energy into an
 # avalanche (e 0.658 -> 0.645 for 0.001 deg less); at 0.7 the same step moved e by 0.001.
-RECOVERY_DAMPING = (0.35, 0.5, 0.6, 0.7, 0.8, 0.9)
+# Over 100 seeds at 150 particles and e = 0.608, 49 needed a second path and 3 the seventh (0.9);
+# 0.95 and 0.97 are there for the rarer ones that need more.
+RECOVERY_DAMPING = (0.35, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.97)
 
 
 def _damping_levels(configured: float) -> list[float]:
