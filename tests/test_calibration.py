@@ -200,6 +200,7 @@ class _FakeEvaluator:
 
     def __init__(self):
         self.evaluations = 0
+        self.settings = K.Settings()
 
     def observe(self, values, purpose="point", tests=None):
         self.evaluations += 1
@@ -222,6 +223,38 @@ def test_calibrate_steps_count_each_knob_once_and_report_every_observable():
     assert second["AIC_after"] == pytest.approx(K.criteria(cal.residuals["weighted"], 1)["AIC"])
     assert cal.start["error"].to_numpy() == pytest.approx([math.log(1.1)] * 2)
     assert (cal.steps["evaluations"] >= cal.steps["nfev"]).all()
+
+
+def test_ensemble_sigma_is_the_pooled_specimen_scatter():
+    model = pd.DataFrame({"test_id": ["a", "b", "a", "b", "c"], "observable": ["N_U", "N_U", "q_max_1_kPa",
+                                                                              "q_max_1_kPa", "asymmetry_1"],
+                          "x": 0.0, "model": 1.0, "censored": False, "spread": [0.3, 0.4, 0.0, 0.001, math.nan]})
+    sig = K.ensemble_sigma(model, 4)
+    # pooled: sqrt((0.09 + 0.16) / 2); one measured specimen against the mean of 4: times sqrt(1 + 1/4)
+    assert sig["N_U"] == pytest.approx(math.sqrt(0.125) * math.sqrt(1.25))
+    assert sig["q_max_1_kPa"] == K.SIGMA_FLOOR  # no smaller than the floor
+    assert "asymmetry_1" not in sig  # no spread: no estimate
+    assert K.ensemble_sigma(model, 1) == {}
+
+
+def test_an_ensemble_scales_the_residuals_of_a_calibration():
+    class Ensemble(_FakeEvaluator):
+        def __init__(self):
+            super().__init__()
+            self.settings = K.Settings(specimens=3)
+
+        def observe(self, values, purpose="point", tests=None):
+            return super().observe(values, purpose, tests).assign(spread=0.02)
+
+    measured = pd.DataFrame({"test_id": "m", "observable": "q_backbone_kPa", "x": [0.1, 0.2],
+                             "measured": [110.0, 220.0]})
+    steps = [K.Step("E", ["E"], ["q_backbone_kPa"])]
+    cal = K.calibrate(Ensemble(), measured, {"E": 6e8}, steps, max_evals=20)
+    scale = 0.02 * math.sqrt(1 + 1 / 3)
+    assert cal.sigma["q_backbone_kPa"] == pytest.approx(scale)
+    assert cal.start["weighted"].to_numpy() == pytest.approx([math.log(1.1) / scale] * 2)
+    given = K.calibrate(Ensemble(), measured, {"E": 6e8}, steps, sigma={"q_backbone_kPa": 0.1}, max_evals=20)
+    assert given.sigma["q_backbone_kPa"] == 0.1  # a scale given stays
 
 
 def test_n_u_bounds_and_integers():

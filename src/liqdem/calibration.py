@@ -550,24 +550,31 @@ class Evaluator:
                     self.records.append({"evaluation": self.evaluations, "knobs": json.dumps(values, sort_keys=True),
                                          **{k: v for k, v in r.items() if k != "backbone"}})
                 rows += self._point_rows(test, trecs)
-            frames.append(pd.DataFrame(rows, columns=["test_id", "observable", "x", "model", "censored"]))
+            frames.append(pd.DataFrame(rows, columns=["test_id", "observable", "x", "model", "censored", "spread"]))
         self.save_records()
         return frames
 
     @staticmethod
     def _point_rows(test: PlanTest, recs: list[dict]) -> list[dict]:
+        """The test's observables: the mean over its specimens (of ln for the ln-ratio observables) and
+        ``spread``, their sample standard deviation in the same terms (NaN for one specimen)."""
         base = {"test_id": test.test_id}
+
+        def spread(values) -> float:
+            return float(np.std(values, ddof=1)) if len(values) > 1 else math.nan
+
         if test.kind == "monotonic":
-            q = np.array([r["backbone"] for r in recs])
-            mean = np.exp(np.mean(np.log(np.maximum(q, 1e-12)), axis=0))
-            return [base | {"observable": "q_backbone_kPa", "x": float(x), "model": float(v), "censored": False}
-                    for x, v in zip(test.points, mean, strict=True)]
+            lq = np.log(np.maximum(np.array([r["backbone"] for r in recs]), 1e-12))
+            return [base | {"observable": "q_backbone_kPa", "x": float(x), "model": float(np.exp(np.mean(lq[:, i]))),
+                            "censored": False, "spread": spread(lq[:, i])}
+                    for i, x in enumerate(test.points)]
         rows = []
         for obs in ("N_U", *FIRST_CYCLE):
             v = np.array([r[obs] for r in recs], dtype=float)
-            m = float(np.exp(np.mean(np.log(v)))) if SIGMA[obs][0] == "ln ratio" and np.all(v > 0) \
-                else float(np.mean(v))
-            rows.append(base | {"observable": obs, "x": 0.0, "model": m,
+            ln = SIGMA[obs][0] == "ln ratio" and np.all(v > 0)
+            t = np.log(v) if ln else v
+            mean = float(np.exp(np.mean(t))) if ln else float(np.mean(v))
+            rows.append(base | {"observable": obs, "x": 0.0, "model": mean, "spread": spread(t),
                                 "censored": obs == "N_U" and any(r["censored"] for r in recs)})
         return rows
 
@@ -609,6 +616,28 @@ def residuals(measured: pd.DataFrame, model: pd.DataFrame, sigma: dict | None = 
     t["sigma"] = t["observable"].map(sig).astype(float)
     t["weighted"] = t["error"] / t["sigma"]
     return t
+
+
+# the smallest scale an ensemble may give an observable's residual (in ln, or its own unit)
+SIGMA_FLOOR = 0.01
+
+
+def ensemble_sigma(model: pd.DataFrame, specimens: int) -> dict[str, float]:
+    """Residual scales from the model's own ensemble (``model``: rows of :meth:`Evaluator.observe`
+    with their ``spread``): per observable, the specimen-to-specimen standard deviation pooled over
+    the tests, sqrt(mean spread^2), times sqrt(1 + 1/k). That is the scatter of the error of one
+    measured specimen against the mean of k model specimens, when the measured specimens scatter
+    as the model's do. Observables with no spread (one specimen) are left out; none is below
+    SIGMA_FLOOR."""
+    if specimens < 2 or "spread" not in model:
+        return {}
+    out = {}
+    for obs, g in model.groupby("observable"):
+        s2 = g["spread"].to_numpy(float) ** 2
+        s2 = s2[np.isfinite(s2)]
+        if s2.size:
+            out[str(obs)] = max(float(np.sqrt(s2.mean()) * math.sqrt(1.0 + 1.0 / specimens)), SIGMA_FLOOR)
+    return out
 
 
 def criteria(weighted, k: int) -> dict:
@@ -672,6 +701,7 @@ class Calibration:
     steps: pd.DataFrame
     residuals: pd.DataFrame  # every observable at the fitted values
     start: pd.DataFrame  # every observable at the start values
+    sigma: dict[str, float]  # the residual scales used (given, else from the ensemble, else SIGMA's)
 
 
 def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, sigma, max_evals: int,
@@ -771,7 +801,12 @@ def calibrate(ev: Evaluator, measured: pd.DataFrame, values: dict, steps: list[S
             raise CalibrationError(f"step {step.name}: no start value for {', '.join(missing)}")
     rows = []
     fitted: set[str] = set()
-    start = residuals(measured, ev.observe(values, "start"), sigma)  # the same runs as the first step's start
+    start_obs = ev.observe(values, "start")  # the same runs as the first step's start
+    # with several specimens per test the residuals are scaled by the ensemble's own scatter, taken
+    # once at the start and kept (a scale that moved with the knobs would move the minimum); a scale
+    # given (--sigma) stays
+    sigma = ensemble_sigma(start_obs, ev.settings.specimens) | dict(sigma or {})
+    start = residuals(measured, start_obs, sigma)
     for step in steps:
         values, row = _fit_step(ev, measured, values, step, sigma, max_evals, len(fitted),
                                 len(fitted | set(step.knobs)))
@@ -780,7 +815,8 @@ def calibrate(ev: Evaluator, measured: pd.DataFrame, values: dict, steps: list[S
         if on_step:
             on_step(row)
     final = residuals(measured, ev.observe(values, "final"), sigma)
-    return Calibration(values, pd.DataFrame(rows), final, start)
+    return Calibration(values, pd.DataFrame(rows), final, start,
+                       {k: v[1] for k, v in SIGMA.items()} | dict(sigma or {}))
 
 
 # --- diagnose at the DEM level ------------------------------------------------------------------------

@@ -283,6 +283,9 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
         raise
     finally:
         executor.close()
+    if sets_done.specimens > 1:
+        _echo(f"residual scales from the model's ensemble of {sets_done.specimens} specimens (--sigma where given): "
+              + ", ".join(f"{k} {v:.3g}" for k, v in cal.sigma.items() if k in set(cal.start["observable"])))
     fitted = list(dict.fromkeys(n for s in steps for n in s.knobs))
     before = K.criteria(cal.start["weighted"], 0)  # every observable, not only a step's
     after = K.criteria(cal.residuals["weighted"], len(fitted))
@@ -295,7 +298,7 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
     run.finish({"n": after["n"], "rms_before": before["rms"], "rms_after": after["rms"], "BIC_before": before["BIC"],
                 "BIC_after": after["BIC"], "AIC_before": before["AIC"], "AIC_after": after["AIC"], **cost},
                calibration={"base": base, "values": cal.values, "settings": K.asdict(sets_done), "fitted": fitted,
-                            "sigma": sig, "plan": [K.asdict(t) for t in plan]},
+                            "sigma": cal.sigma, "plan": [K.asdict(t) for t in plan]},
                by_observable=_records(by_obs))
     _echo(f"weighted rms {before['rms']:.3g} -> {after['rms']:.3g} over all {after['n']} observables; AIC "
           f"{before['AIC']:.1f} -> {after['AIC']:.1f}; BIC {before['BIC']:.1f} -> {after['BIC']:.1f} "
