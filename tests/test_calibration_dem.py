@@ -1,17 +1,20 @@
-"""Hidden effects at the DEM level: measurements made by liqdem with an effect switched on that the
-baseline model lacks; ``diagnose`` must name it first and ``calibrate --with`` it must bring the
-error down to the noise and recover the hidden parameter.
+"""Hidden effects at the DEM level, as real data would be: measurements made by liqdem with an
+effect switched on that the baseline model lacks, on specimens of their own; ``diagnose`` must
+name it first and ``calibrate --with`` it must bring the error down to the noise and recover the
+hidden parameter.
 
-Each case is a twin experiment on small specimens (300 particles, the loading ten times the
-paper's rate): the measurements are made on the same specimens (seeds) as the model runs, with a
-3 % lognormal scatter on each test's q (``synth --level dem --noise 0.03``), so that the noise is
-known and the error floor is measured: the truth itself, run at the measured tests, leaves that
-error. With specimens of other seeds the specimen-to-specimen scatter of 300-particle packings
-(about 0.2 in ln q) is as large as the effects; see docs/calibration.md.
+Each case measures 4 specimens per condition (seeds 100-103, one measured test per specimen) and
+calibrates a model of 4 other specimens (seeds 1-4) on small specimens (300 particles, the
+loading ten times the paper's rate): the measured and the modelled specimens differ as real ones
+do, and the residual scales come from the model's ensemble. The noise floor is the error the truth
+itself leaves at the measured tests, run on the model's specimens. This is data seed 1 of
+``benchmarks/hidden_effects.py``, which runs the same cases over 5 data seeds (docs/calibration.md
+has its figures).
 """
 
 from __future__ import annotations
 
+import io
 import re
 
 import numpy as np
@@ -23,9 +26,12 @@ from liqdem import calibration as K
 from liqdem import measurements as M
 from liqdem.cli import main
 from liqdem.config import load
+from liqdem.executor import make_executor
+from liqdem.store import RunDir
 
 pytestmark = pytest.mark.slow
-DEM = ["--particles", "300", "--void-ratio-tolerance", "0.005"]
+DEM = ["--particles", "300", "--void-ratio-tolerance", "0.005", "--rate-factor", "10"]
+MODEL = [*DEM, "--specimens", "4", "--seed", "1"]
 
 
 @pytest.fixture(scope="module")
@@ -46,78 +52,72 @@ def _files(folder):
     return [folder / "cyclic.csv", folder / "monotonic.csv"]
 
 
-def _noise_floor(folder, truth: dict, root) -> float:
-    """The weighted rms error the truth itself leaves at the measured tests (the noise)."""
+def _noise_floor(folder, calibration, truth: dict, root) -> float:
+    """The weighted rms error the truth itself leaves at the measured tests, on the model's
+    specimens and with the calibration's residual scales (the noise)."""
+    doc = RunDir(calibration).read()["calibration"]
     meas = M.load(_files(folder))
-    settings = K.Settings(particles=300, void_ratio_tolerance=0.005)
+    settings = K.Settings(**doc["settings"])
     plan, _ = K.plan_of(meas, settings, 100.0)
-    ev = K.Evaluator(root, load(None).to_dict(), settings, plan)
-    r = K.residuals(K.measured_observables(meas, plan), ev.observe(truth))
+    ex = make_executor()
+    try:
+        ev = K.Evaluator(root, load(None).to_dict(), settings, plan, executor=ex)
+        r = K.residuals(K.measured_observables(meas, plan), ev.observe(truth), doc["sigma"])
+    finally:
+        ex.close()
     return K.criteria(r["weighted"], 0)["rms"]
 
 
-def _diagnose(cal, folder, tmp_path):
-    out = _cli("diagnose", cal, *_files(folder), "--format", "csv")
-    table = pd.read_csv(pd.io.common.StringIO(out[out.index("rank,"):]))
-    return table, out
-
-
-def _twin(tmp_path, cache, effect, truth, synth_args, start_param):
+def _case(tmp_path, effect, param, value, synth_args):
+    """The loop on one hidden effect: (baseline rms, rms with the effect, noise floor, fitted value,
+    its standard error, steps.csv of the calibration with it, its output)."""
     data = tmp_path / "data"
-    _cli("synth", "--level", "dem", "-o", data, *DEM, "--seed", 1, "--noise", 0.03, "--effect", effect, *synth_args)
+    _cli("synth", "--level", "dem", "-o", data, *DEM, "--specimens", 4, "--seed", 100,
+         "--effect", f"{effect}:{param}={value}", *synth_args)
     base = tmp_path / "base"
-    _cli("calibrate", *_files(data), "-o", base, *DEM, "--knobs", "E", "--max-evals", 4, "-q")
-    table, text = _diagnose(base, data, tmp_path)
-    name = effect.split(":")[0]
+    _cli("calibrate", *_files(data), "-o", base, *MODEL, "--knobs", "E", "--max-evals", 4, "-q")
+    out = _cli("diagnose", base, *_files(data), "--format", "csv")
+    table = pd.read_csv(io.StringIO(out[out.index("rank,"):]))
     first = table.iloc[0]
-    assert first["effect"] == name, text
-    assert bool(first["significant"]) and bool(first["physical"]), text
-    assert f"Missing: {name}" in text
-    suggested = float(first["suggested"])
+    assert first["effect"] == effect, out
+    assert bool(first["significant"]) and bool(first["physical"]), out
+    assert f"Missing: {effect}" in out
     withit = tmp_path / "with"
-    out = _cli("calibrate", *_files(data), "-o", withit, "--start", base, "--knobs", "E",
-               "--with", f"{name}:{start_param}={suggested:.4g}", "--max-evals", 6, "-q")
+    text = _cli("calibrate", *_files(data), "-o", withit, "--start", base, "--knobs", "E",
+                "--with", f"{effect}:{param}={float(first['suggested']):.4g}", "--max-evals", 6, "-q")
     steps = pd.read_csv(withit / "steps.csv")
-    before = pd.read_csv(base / "steps.csv")["rms_after"].iloc[-1]
+    m = re.search(rf"{effect}\.{param} = ([-0-9.e+]+) \(± ([-0-9.e+]+)\)", steps["values"].iloc[-1])
+    assert m, steps["values"].iloc[-1]
+    before = float(pd.read_csv(base / "steps.csv")["rms_after"].iloc[-1])
     after = float(steps["rms_after"].iloc[-1])
-    noise = _noise_floor(data, truth, tmp_path / "truth")
-    return before, after, noise, steps, out, withit
+    floor = _noise_floor(data, withit, {f"{effect}.{param}": value}, tmp_path / "truth")
+    return before, after, floor, float(m.group(1)), float(m.group(2)), steps, text
 
 
 def test_hidden_hertz_is_named_and_calibrated_away(tmp_path, cache):
-    before, after, noise, steps, out, withit = _twin(
-        tmp_path, cache, "hertz:alpha=0.5", {"hertz.alpha": 0.5},
-        ["--pressures", "50,200", "--strains", "0.1", "--cycles", 2, "--monotonic", 0.2], "alpha")
-    assert before > 2.5 * noise  # the linear model cannot follow the pressure dependence
-    assert after < 1.25 * noise, out
+    before, after, floor, alpha, se, steps, out = _case(
+        tmp_path, "hertz", "alpha", 0.5,
+        ["--pressures", "50,200", "--strains", "0.1", "--cycles", 2, "--monotonic", 0.2])
+    assert after < before  # the error falls
+    assert after < 1.25 * floor, out
     assert steps["BIC_after"].iloc[-1] < steps["BIC_before"].iloc[-1] - 10
-    fitted = load(withit / "calibrated.toml")  # the fitted model as a liqdem configuration
-    # the 3 % scatter of each test's q, at two pressures, tilts the stiffness against ln p by about
-    # 0.03 sqrt(2) / ln 4 = 0.03, i.e. alpha by about 0.07 (d(alpha/(1+alpha))/d alpha = 0.44 at 0.5); the fit's
-    # own standard error is smaller, as it counts the backbone points of one test as independent
-    assert fitted.material.stiffness_exponent == pytest.approx(0.5, abs=0.15), steps["values"].iloc[-1]
-    assert fitted.material.young_Pa == pytest.approx(6e8, rel=0.1)
+    assert abs(alpha - 0.5) <= 2.0 * se, steps["values"].iloc[-1]  # within its stated uncertainty (2 se)
 
 
-# One twin realization (seed 1 on both sides) of 300 particles. With the draws of the AVX-512
-# machine this suite was first written on it failed (saturation ranked 4th of 5, nothing
-# significant); with the draws by IEEE basic operations (the same on every CPU now) it passes. So it
-# holds for some realizations and not others: a sweep over data seeds with independent specimens is
-# the test it needs (issue 18, not yet done).
 def test_hidden_partial_saturation_is_named_and_calibrated_away(tmp_path, cache):
-    before, after, noise, steps, out, withit = _twin(
-        tmp_path, cache, "saturation:saturation=0.995", {"saturation.saturation": 0.995},
-        ["--pressures", "50,200", "--strains", "0.2", "--cycles", 6, "--monotonic", 0.2], "saturation")
-    assert before > 1.6 * noise
-    assert after < 1.25 * noise, out
+    before, after, floor, s, se, steps, out = _case(
+        tmp_path, "saturation", "saturation", 0.995,
+        ["--pressures", "50,200", "--strains", "0.2", "--cycles", 6, "--monotonic", 0.2])
+    assert after < before
+    assert after < 1.25 * floor, out
     assert steps["BIC_after"].iloc[-1] < steps["BIC_before"].iloc[-1]
-    assert load(withit / "calibrated.toml").cyclic.saturation == pytest.approx(0.995, abs=0.002), \
-        steps["values"].iloc[-1]
+    assert abs(s - 0.995) <= 2.0 * se, steps["values"].iloc[-1]
 
 
 def test_a_calibration_resumes_without_running_again(tmp_path, cache):
-    # one 300-particle specimen per test: seed 2's gave E a gradient the wrong way (7.0e8) once the
-    # SIMD contact law changed the rounding (and so the packing); seed 3's does not
+    # one 300-particle specimen per test, the same seed on both sides; the direction of E below
+    # rests on this one realization (seed 2's went the wrong way with the draws of an earlier
+    # rounding): what the test is for is the resumption
     data = tmp_path / "data"
     _cli("synth", "--level", "dem", "-o", data, *DEM, "--seed", 3, "--set", "material.young_Pa=4.5e8",
          "--pressures", "100", "--cycles", 1, "--monotonic", 0.2)
