@@ -70,7 +70,10 @@ def _noise_floor(folder, calibration, truth: dict, root) -> float:
 
 def _case(tmp_path, effect, param, value, synth_args):
     """The loop on one hidden effect: (baseline rms, rms with the effect, noise floor, fitted value,
-    its standard error, steps.csv of the calibration with it, its output)."""
+    its standard error, the baseline's BIC, steps.csv of the calibration with it, its output). The
+    BIC of the calibration with the effect (2 knobs) is to be compared with the baseline's (E alone)
+    over the same observables; its own step starts at the suggested dose, already below the
+    baseline."""
     data = tmp_path / "data"
     _cli("synth", "--level", "dem", "-o", data, *DEM, "--specimens", 4, "--seed", 100,
          "--effect", f"{effect}:{param}={value}", *synth_args)
@@ -88,29 +91,30 @@ def _case(tmp_path, effect, param, value, synth_args):
     steps = pd.read_csv(withit / "steps.csv")
     m = re.search(rf"{effect}\.{param} = ([-0-9.e+]+) \(± ([-0-9.e+]+)\)", steps["values"].iloc[-1])
     assert m, steps["values"].iloc[-1]
-    before = float(pd.read_csv(base / "steps.csv")["rms_after"].iloc[-1])
-    after = float(steps["rms_after"].iloc[-1])
+    baseline = pd.read_csv(base / "steps.csv").iloc[-1]
+    before, after = float(baseline["rms_after"]), float(steps["rms_after"].iloc[-1])
+    assert int(baseline["n"]) == int(steps["n"].iloc[-1])  # the same observables on both sides
     floor = _noise_floor(data, withit, {f"{effect}.{param}": value}, tmp_path / "truth")
-    return before, after, floor, float(m.group(1)), float(m.group(2)), steps, text
+    return before, after, floor, float(m.group(1)), float(m.group(2)), float(baseline["BIC_after"]), steps, text
 
 
 def test_hidden_hertz_is_named_and_calibrated_away(tmp_path, cache):
-    before, after, floor, alpha, se, steps, out = _case(
+    before, after, floor, alpha, se, bic_base, steps, out = _case(
         tmp_path, "hertz", "alpha", 0.5,
         ["--pressures", "50,200", "--strains", "0.1", "--cycles", 2, "--monotonic", 0.2])
     assert after < before  # the error falls
     assert after < 1.25 * floor, out
-    assert steps["BIC_after"].iloc[-1] < steps["BIC_before"].iloc[-1] - 10
+    assert steps["BIC_after"].iloc[-1] < bic_base - 10  # measured for data seed 1: 193.4 -> 141.3
     assert abs(alpha - 0.5) <= 2.0 * se, steps["values"].iloc[-1]  # within its stated uncertainty (2 se)
 
 
 def test_hidden_partial_saturation_is_named_and_calibrated_away(tmp_path, cache):
-    before, after, floor, s, se, steps, out = _case(
+    before, after, floor, s, se, bic_base, steps, out = _case(
         tmp_path, "saturation", "saturation", 0.995,
         ["--pressures", "50,200", "--strains", "0.2", "--cycles", 6, "--monotonic", 0.2])
     assert after < before
     assert after < 1.25 * floor, out
-    assert steps["BIC_after"].iloc[-1] < steps["BIC_before"].iloc[-1]
+    assert steps["BIC_after"].iloc[-1] < bic_base - 10  # measured for data seed 1: 162.5 -> 137.9
     assert abs(s - 0.995) <= 2.0 * se, steps["values"].iloc[-1]
 
 
