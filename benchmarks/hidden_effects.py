@@ -54,23 +54,14 @@ def complete(folder: Path) -> bool:
 
 
 def noise_floor(data: Path, calibration: Path, truth: dict, root: Path, workers) -> float:
-    from liqdem import calibration as K
-    from liqdem import measurements as M
-    from liqdem.config import load
+    from liqdem.calibration import noise_floor as floor
     from liqdem.executor import make_executor
-    from liqdem.store import RunDir
 
-    doc = RunDir(calibration).read()["calibration"]
-    meas = M.load([data / "cyclic.csv", data / "monotonic.csv"])
-    settings = K.Settings(**doc["settings"])
-    plan, _ = K.plan_of(meas, settings, 100.0)
     ex = make_executor(workers)
     try:
-        ev = K.Evaluator(root, load(None).to_dict(), settings, plan, executor=ex)
-        r = K.residuals(K.measured_observables(meas, plan), ev.observe(truth), doc["sigma"])
+        return floor([data / "cyclic.csv", data / "monotonic.csv"], calibration, truth, root, ex)
     finally:
         ex.close()
-    return K.criteria(r["weighted"], 0)["rms"]
 
 
 def one_case(effect: str, seed: int, args, out: Path) -> dict:

@@ -23,11 +23,9 @@ import pytest
 from click.testing import CliRunner
 
 from liqdem import calibration as K
-from liqdem import measurements as M
 from liqdem.cli import main
 from liqdem.config import load
 from liqdem.executor import make_executor
-from liqdem.store import RunDir
 
 pytestmark = pytest.mark.slow
 DEM = ["--particles", "300", "--void-ratio-tolerance", "0.005", "--rate-factor", "10"]
@@ -53,19 +51,12 @@ def _files(folder):
 
 
 def _noise_floor(folder, calibration, truth: dict, root) -> float:
-    """The weighted rms error the truth itself leaves at the measured tests, on the model's
-    specimens and with the calibration's residual scales (the noise)."""
-    doc = RunDir(calibration).read()["calibration"]
-    meas = M.load(_files(folder))
-    settings = K.Settings(**doc["settings"])
-    plan, _ = K.plan_of(meas, settings, 100.0)
+    """The error the truth itself leaves at the measured tests (the noise)."""
     ex = make_executor()
     try:
-        ev = K.Evaluator(root, load(None).to_dict(), settings, plan, executor=ex)
-        r = K.residuals(K.measured_observables(meas, plan), ev.observe(truth), doc["sigma"])
+        return K.noise_floor(_files(folder), calibration, truth, root, ex)
     finally:
         ex.close()
-    return K.criteria(r["weighted"], 0)["rms"]
 
 
 def _case(tmp_path, effect, param, value, synth_args):

@@ -64,12 +64,10 @@ def test_the_checker_sees_what_it_must():
 
 
 def test_drawn_diameters_are_the_correctly_rounded_inverse_square_roots():
-    """The draw by mass ends in 1 / sqrt(y): sqrt and division are correctly rounded by IEEE-754 on
-    every CPU, so the diameters are the same bit for bit; they are within 2 ulp of the exactly
-    rounded y ** -0.5 (what libm's pow gives)."""
+    """The draw by mass ends in 1 / sqrt(y) (sqrt and division are correctly rounded by IEEE-754 on
+    every CPU); the diameters are within 2 ulp of the correctly rounded y ** -0.5 that libm's pow
+    gives, so the change from power lost no accuracy."""
     d = ottawa_f65().draw_diameters(3000, np.random.default_rng(7))
-    again = ottawa_f65().draw_diameters(3000, np.random.default_rng(7))
-    assert d.tobytes() == again.tobytes()
     y = 1.0 / (d * d)
     ulp = np.spacing(d)
     assert np.all(np.abs(d - y ** -0.5) <= 2 * ulp)

@@ -640,6 +640,22 @@ def ensemble_sigma(model: pd.DataFrame, specimens: int) -> dict[str, float]:
     return out
 
 
+def noise_floor(files, calibration: str | Path, truth: dict, root: str | Path, executor=None) -> float:
+    """The weighted rms error that the truth (knob -> value on the default model) leaves at the measured
+    tests of ``files``, run on a calibration's specimens and with its residual scales: the noise
+    that no model can go below. The DEM runs go into ``root``."""
+    from . import measurements as M
+    from .store import RunDir
+
+    doc = RunDir(calibration).read()["calibration"]
+    meas = M.load(files)
+    settings = Settings(**doc["settings"])
+    plan, _ = plan_of(meas, settings, 100.0)
+    ev = Evaluator(root, Config().to_dict(), settings, plan, executor=executor)
+    r = residuals(measured_observables(meas, plan), ev.observe(truth), doc["sigma"])
+    return criteria(r["weighted"], 0)["rms"]
+
+
 def criteria(weighted, k: int) -> dict:
     """rms of the weighted residuals, SSR, AIC and BIC (Gaussian likelihood with its scale fitted, as
     statsmodels' OLS: -2 ln L = n (ln(2 pi SSR / n) + 1)) for ``k`` fitted parameters."""

@@ -54,28 +54,11 @@ def is_broken(exc: BaseException) -> bool:
 
 
 class SerialExecutor:
-    """The runs one after another in this process (one worker, no scheduler)."""
+    """The runs one after another in this process (one worker, no scheduler): :func:`run_all` calls
+    them itself, so that nothing runs after the first error."""
 
     backend = "serial"
     workers = 1
-
-    def submit(self, fn, *args, key: str = ""):
-        from concurrent.futures import Future
-
-        fut: Future = Future()
-        try:
-            fut.set_result(fn(*args))
-        except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
-            if isinstance(exc, KeyboardInterrupt):
-                raise
-            fut.set_exception(exc)
-        return fut
-
-    def wait(self, pending: set, timeout: float):
-        return set(pending), set()
-
-    def cancel(self, pending) -> None:
-        pass
 
     def close(self) -> None:
         pass
