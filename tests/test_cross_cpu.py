@@ -12,6 +12,10 @@ transcendental function; a power of a Python float goes through ``math.pow``."""
 from __future__ import annotations
 
 import ast
+import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -71,3 +75,39 @@ def test_drawn_diameters_are_the_correctly_rounded_inverse_square_roots():
     y = 1.0 / (d * d)
     ulp = np.spacing(d)
     assert np.all(np.abs(d - y ** -0.5) <= 2 * ulp)
+
+
+_PREPARE = """
+import hashlib, json, sys
+from liqdem.config import load
+from liqdem.protocols.prepare import prepare
+out = {}
+for seed in map(int, sys.argv[1:]):
+    sp = prepare(load(overrides={"sample.particles": 150, "sample.seed": seed}))
+    h = hashlib.sha256()
+    for a in (sp.system.s, sp.system.H, sp.system.r):
+        h.update(a.tobytes())
+    out[seed] = [sp.info["void_ratio"], sp.info["steps"], h.hexdigest()]
+print(json.dumps(out))
+"""
+
+
+def _prepared(seeds, tmp_path, **env) -> dict:
+    res = subprocess.run([sys.executable, "-c", _PREPARE, *map(str, seeds)], capture_output=True, text=True,
+                         env={**os.environ, "LIQDEM_CACHE": str(tmp_path / "liqdem-cache"), **env}, timeout=1200)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return json.loads(res.stdout.splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_kernels_compiled_for_a_generic_cpu_give_the_same_specimens(tmp_path):
+    """The other half of the machine difference: numba compiles the kernels for the CPU it runs
+    on. Compiled for a generic x86-64 (no AVX, no FMA: what the oldest machine would get), with a
+    cache of its own, the kernels must give the same specimens bit for bit as this CPU's build:
+    the same void ratio, the same number of steps, the same positions, cell and radii. A kernel
+    that let the compiler contract or reassociate (fastmath) would fail this."""
+    seeds = [1, 2, 3]
+    native = _prepared(seeds, tmp_path)
+    generic = _prepared(seeds, tmp_path, NUMBA_CPU_NAME="generic", NUMBA_CPU_FEATURES="",
+                        NUMBA_CACHE_DIR=str(tmp_path / "numba-generic"))
+    assert generic == native

@@ -160,16 +160,27 @@ def _checkpoint(run: RunDir, test) -> None:
               skin=np.array(test.system.skin), **snap, **st)
 
 
+def cyclic_test(system, cfg: Config):
+    """The cyclic test ``cfg.cyclic`` describes on ``system``: strain- or stress-controlled."""
+    from .protocols.triaxial import CyclicTest, StressCyclicTest
+
+    return (StressCyclicTest if cfg.cyclic.control == "stress" else CyclicTest).from_config(system, cfg)
+
+
 def cyclic(cfg: Config, specimen: str | Path | None, out: str | Path, force: bool = False,
            reference: str | Path | None = None, progress=None, message=None) -> RunDir:
-    """A strain-controlled cyclic test (``liqdem cyclic``); checkpointed after every cycle."""
-    from .protocols.triaxial import CyclicTest
+    """A cyclic undrained test (``liqdem cyclic``), strain- or stress-controlled; checkpointed
+    after every cycle."""
+    from .config import ConfigError
 
+    if reference is not None and cfg.cyclic.control == "stress":
+        raise ConfigError(f"--reference {reference}: a backbone reference is for strain-controlled tests; "
+                          f"cyclic.control = 'stress' reports the strain and pore-pressure criteria instead")
     if specimen is None:
         specimen = cached_specimen(cfg, progress=progress, message=message).path
     q_ref, ref_note = _reference_q(reference, cfg.cyclic.strain_pct)
     system, spec_cfg = load_specimen(specimen, cfg)
-    test = CyclicTest.from_config(system, cfg)
+    test = cyclic_test(system, cfg)
     extra = {"specimen": str(Path(specimen)), "reference": ref_note}
     run = RunDir.create(out, "cyclic", cfg, force=force, extra=extra)
     return _run_cyclic(run, test, cfg, q_ref, progress)
@@ -178,7 +189,6 @@ def cyclic(cfg: Config, specimen: str | Path | None, out: str | Path, force: boo
 def resume_cyclic(out: str | Path, progress=None, max_cycles: int | None = None) -> RunDir:
     """Continue an interrupted ``liqdem cyclic`` run from its last checkpoint."""
     from .config import ConfigError
-    from .protocols.triaxial import CyclicTest
     from .store import load_state
 
     run = RunDir(out)
@@ -197,11 +207,11 @@ def resume_cyclic(out: str | Path, progress=None, max_cycles: int | None = None)
         system = load_state(ck)
         with np.load(ck, allow_pickle=False) as z:
             st = {k[5:]: z[k] for k in z.files if k.startswith("test_")}
-        test = CyclicTest.from_config(system, cfg)
+        test = cyclic_test(system, cfg)
         test.load_state(st)
     else:  # interrupted before the first cycle ended: start again from the specimen
         system, _ = load_specimen(doc["specimen"], cfg)
-        test = CyclicTest.from_config(system, cfg)
+        test = cyclic_test(system, cfg)
     run.update(status="running")
     return _run_cyclic(run, test, cfg, q_ref, progress)
 
@@ -225,11 +235,40 @@ def _reference_q(reference, strain_pct):
     return q, {"kind": "monotonic backbone", "path": str(Path(reference)), "q_ref_kPa": q}
 
 
+def _loading(test, cfg: Config) -> dict:
+    """What a cyclic test prescribes: the strain amplitude, or the CSR and its deviator."""
+    c = cfg.cyclic
+    if c.control == "stress":
+        return {"csr": c.csr, "q_amplitude_kPa": test.q_amplitude / 1e3}
+    return {"strain_pct": c.strain_pct}
+
+
+def _criteria(test, cfg: Config) -> dict:
+    """Which criterion gave N_U, and for a stress-controlled test N at each laboratory criterion
+    (an int, or "censored") and why the test ended."""
+    from .protocols.triaxial import CRITERIA
+
+    c = cfg.cyclic
+    if c.control != "stress":
+        return {"criterion": f"q_max(N) <= {c.delta_f:g} q_max(1)"}
+    texts = {"single-amplitude": f"single-amplitude axial strain >= {c.single_amplitude_pct:g} %",
+             "double-amplitude": f"double-amplitude axial strain >= {c.double_amplitude_pct:g} %",
+             "pore-pressure": f"r_u >= {c.r_u_limit:g}"}
+    out = {"criterion": texts[c.criterion]}
+    for name in CRITERIA:
+        n = test.n_at(name)
+        out[f"N_{name.replace('-', '_')}"] = n if n is not None else "censored"
+    out["criteria"] = texts
+    out["ended_by"] = ("every criterion met" if all(test.n_at(name) is not None for name in CRITERIA)
+                       else f"|eps_zz| reached {c.strain_limit_pct:g} %" if test.stopped_by_strain
+                       else "the cycle cap")
+    return out
+
+
 def _run_cyclic(run: RunDir, test, cfg: Config, q_ref, progress) -> RunDir:
     import time
 
     d50 = specimen_d50(test.system)
-    inertial = test.inertial_number(d50)
     t_wall = time.perf_counter()
     steps0 = test.system.steps
     wall_before = run.read().get("wall_s_before", 0.0)
@@ -259,17 +298,20 @@ def _run_cyclic(run: RunDir, test, cfg: Config, q_ref, progress) -> RunDir:
                    wall_s_before=wall_before + time.perf_counter() - t_wall)
         raise
     wall = wall_before + time.perf_counter() - t_wall
+    inertial = test.inertial_number(d50)  # a stress-controlled test's: at the fastest rate it reached
     n_u = test.n_liquefied
     from .psd import specimen_statistics
 
     grading = specimen_statistics(2e3 * test.system.r)
     summary = {
-        "strain_pct": cfg.cyclic.strain_pct,
+        "control": cfg.cyclic.control,
+        **_loading(test, cfg),
         "frequency_Hz": cfg.cyclic.frequency_Hz,
         "p0_kPa": test.p0 / 1e3,
         "e0": (test.volume0 - test.solid) / test.solid,
         "N_U": n_u if n_u is not None else "censored",
         "censored": n_u is None,
+        **_criteria(test, cfg),
         "cycles_run": len(test.cycles),
         "max_cycles": test.max_cycles,
         "q_max_1_kPa": test.cycles[0]["q_max_kPa"],

@@ -199,6 +199,7 @@ def _next_free(path):
 @main.command()
 @click.argument("specimen", required=False, type=click.Path())
 @click.option("--strain", type=float, help="axial strain amplitude, percent [0.1]")
+@click.option("--csr", type=float, help="stress-controlled instead: cyclic stress ratio q_ampl / (2 p'0)")
 @click.option("--frequency", type=float, help="loading frequency, Hz [0.0083]")
 @click.option("--max-cycles", type=int, help="cycle cap; a run that does not liquefy is censored [200]")
 @click.option("--friction", type=float, help="test friction angle, degrees [the specimen's]")
@@ -206,12 +207,15 @@ def _next_free(path):
 @click.option("-o", "--output", type=click.Path(), help="run directory [runs/cyclic-<strain>pct]")
 @click.option("--resume", "resume_dir", type=click.Path(), help="continue an interrupted run")
 @run_options
-def cyclic(specimen, strain, frequency, max_cycles, friction, reference, output, resume_dir,
+def cyclic(specimen, strain, csr, frequency, max_cycles, friction, reference, output, resume_dir,
            config_file, sets, effects, force, fmt, quiet):
-    """Strain-controlled cyclic undrained (constant-volume) test to liquefaction.
+    """Cyclic undrained (constant-volume) test to liquefaction: strain-controlled (--strain, the
+    paper's test) or stress-controlled (--csr, or cyclic.control = "stress").
 
-    Without SPECIMEN the default specimen (the paper's: 3000 particles, 100 kPa, e = 0.608) is
-    prepared once and reused from a cache.
+    A stress-controlled test reports N at the single-amplitude (2.5 %) and double-amplitude (5 %)
+    axial strain and at r_u >= 0.95; N_U is cyclic.criterion's. Without SPECIMEN the default
+    specimen (the paper's: 3000 particles, 100 kPa, e = 0.608) is prepared once and reused from a
+    cache.
     """
     from . import api
     from .progress import Reporter
@@ -220,12 +224,18 @@ def cyclic(specimen, strain, frequency, max_cycles, friction, reference, output,
         with Reporter(_cyclic_progress, quiet=quiet) as rep:
             run = _guard(api.resume_cyclic, resume_dir, progress=rep, max_cycles=max_cycles)
     else:
+        if strain is not None and csr is not None:
+            raise BadInput(f"--strain {strain:g} with --csr {csr:g}: a test is strain- or stress-controlled, "
+                           f"give one of them")
         base = _guard(_specimen_config, specimen)
         cfg = _guard(_config, config_file, (*sets, *_guard(_effect_sets, effects)), base=base, **{
-            "cyclic.strain_pct": strain, "cyclic.frequency_Hz": frequency,
+            "cyclic.strain_pct": strain, "cyclic.frequency_Hz": frequency, "cyclic.csr": csr,
+            "cyclic.control": "stress" if csr is not None else ("strain" if strain is not None else None),
             "cyclic.max_cycles": max_cycles, "material.friction_deg": friction,
         })
-        out = output or _next_free(f"runs/cyclic-{cfg.cyclic.strain_pct:g}pct")
+        stress = cfg.cyclic.control == "stress"
+        out = output or _next_free(f"runs/cyclic-csr{cfg.cyclic.csr:g}" if stress
+                                   else f"runs/cyclic-{cfg.cyclic.strain_pct:g}pct")
         with Reporter(_cyclic_progress, quiet=quiet) as rep:
             rep.message(f"writing to {out}")
             run = _guard(api.cyclic, cfg, specimen, out, force=force, reference=reference,
@@ -234,10 +244,12 @@ def cyclic(specimen, strain, frequency, max_cycles, friction, reference, output,
     s = doc["summary"]
     for w in doc.get("warnings", []):
         click.echo(f"warning: {w}", err=True)
-    row = {"run": str(run.path), "strain_pct": s["strain_pct"], "p0_kPa": s["p0_kPa"],
-           "e0": s["e0"], "N_U": s["N_U"], "cycles_run": s["cycles_run"],
-           "q_max_1_kPa": s["q_max_1_kPa"], "inertial_number": s["inertial_number"],
-           "steps": s["steps"], "wall_s": s["wall_s"]}
+    loading = {"csr": s["csr"]} if s.get("control") == "stress" else {"strain_pct": s["strain_pct"]}
+    row = {"run": str(run.path), **loading, "p0_kPa": s["p0_kPa"], "e0": s["e0"], "N_U": s["N_U"],
+           "criterion": s.get("criterion", ""),
+           **{k: s[k] for k in ("N_single_amplitude", "N_double_amplitude", "N_pore_pressure") if k in s},
+           "cycles_run": s["cycles_run"], "q_max_1_kPa": s["q_max_1_kPa"],
+           "inertial_number": s["inertial_number"], "steps": s["steps"], "wall_s": s["wall_s"]}
     emit([row], fmt, title="cyclic test")
 
 

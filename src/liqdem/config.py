@@ -98,9 +98,29 @@ class Numerics:
 
 @dataclass
 class Cyclic:
-    """Strain-controlled cyclic test at constant volume (paper, eq. 1-2)."""
+    """Cyclic undrained triaxial test: strain-controlled (paper, eq. 1-2) or stress-controlled."""
 
+    control: str = _f("strain", "what the loading prescribes: the axial strain (eps_max, the paper's test, "
+                                "N_U by q_max(N) <= delta_f q_max(1)) or the deviator stress (CSR, N_U by "
+                                "the strain or pore-pressure criterion)", choices=("strain", "stress"))
     strain_pct: float = _f(0.1, "axial strain amplitude eps_max", 0, 20, True)
+    csr: float = _f(0.2, "stress control: cyclic stress ratio CSR = q_ampl / (2 p'0)", 0, 5, True)
+    criterion: str = _f("single-amplitude", "stress control: the criterion whose cycle is N_U (all three are "
+                                            "reported): single-amplitude axial strain, double-amplitude axial "
+                                            "strain or r_u", choices=("single-amplitude", "double-amplitude",
+                                                                      "pore-pressure"))
+    single_amplitude_pct: float = _f(2.5, "stress control: liquefied when max |eps_zz| in a cycle reaches this",
+                                     0, 50, True)
+    double_amplitude_pct: float = _f(5.0, "stress control: liquefied when eps_max - eps_min in a cycle reaches "
+                                          "this", 0, 100, True)
+    r_u_limit: float = _f(0.95, "stress control: liquefied when r_u = 1 - p'/p'0 in a cycle reaches this", 0, 1,
+                          True)
+    strain_limit_pct: float = _f(10.0, "stress control: the test stops when |eps_zz| reaches this (criteria not met "
+                                       "by then are censored)", 0, 50, True)
+    max_rate_strain_pct: float = _f(5.0, "stress control: the axial strain rate is capped at 2 pi f times this, "
+                                         "the peak rate of a strain cycle of this amplitude (a liquefied "
+                                         "specimen then strains at most pi times this double amplitude in a "
+                                         "cycle)", 0, None, True)
     frequency_Hz: float = _f(0.0083, "loading frequency f", 0, None, True)
     max_cycles: int = _f(200, "cycle cap: a run that has not liquefied by then is censored", 1, None)
     delta_f: float = _f(0.1, "liquefaction onset: q_max(N) <= delta_f q_max(1)", 0, 1, True)

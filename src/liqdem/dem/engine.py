@@ -39,8 +39,11 @@ from .neighbours import PairList, list_is_valid, sublist_is_valid
 # allows: eps_v = -ln(V / V0) = COMPLIANCE (P0 - p'), with LNV0 = ln V0 (see fluid_control).
 C_MODE, C_RATE, C_AMP, C_OMEGA, C_T0, C_TARGET, C_GAIN, C_MAXRATE = 0, 3, 6, 9, 10, 11, 14, 15
 C_COMPLIANCE, C_P0, C_LNV0 = 16, 17, 18
-N_CONTROL = 19
-STRAIN, STRESS, FLUID = 0.0, 1.0, 2.0
+# a DEVIATOR axis (z) follows the deviator q = s_zz - (s_xx + s_yy) / 2 to the target
+# QMEAN + QAMP sin(OMEGA (t - T0)) (see deviator_control)
+C_QMEAN, C_QAMP = 19, 20
+N_CONTROL = 21
+STRAIN, STRESS, FLUID, DEVIATOR = 0.0, 1.0, 2.0, 3.0
 # affine bulk stiffness from the axial ones, sum_k kn |d|^2 n_k^4: an isotropic fabric has
 # <sum_k n_k^4> = 3/5, and K = sum kn |d|^2 / (9 V)
 BULK_FROM_AXIAL = 5.0 / 27.0
@@ -107,6 +110,44 @@ def fluid_control(compliance, p0, volume0, axes=(True, True, False), rate=(0.0, 
     return c
 
 
+def deviator_control(q_amplitude, omega, t0, max_rate, gain=0.1, q_mean=0.0, compliance=0.0, p0=0.0,
+                     volume0=1.0):
+    """Stress-controlled undrained loading: the axial (z) strain rate servoes the deviator stress
+    q to ``q_mean + q_amplitude sin(omega (t - t0))`` (Pa), and the lateral axes keep the volume
+    that the pore fluid allows (:func:`fluid_control`; ``compliance = 0``: constant volume).
+
+    Each step the axial rate is the feed-forward of the target's change over the step plus
+    ``gain`` times the error at the step's end, divided by the cell's affine axial stiffness
+    (for an isotropic fabric dq/deps_zz at constant volume equals d sigma_zz / d eps_zz of the
+    affine field, sum kn |d|^2 n_z^4 / V); capped at ``max_rate`` (1/s) in either direction, so
+    that a specimen that has lost its stiffness strains at that rate instead of jumping.
+    """
+    c = fluid_control(compliance, p0, volume0, axes=(True, True, False), omega=omega, t0=t0)
+    c[C_MODE + 2] = DEVIATOR
+    c[C_QMEAN] = q_mean
+    c[C_QAMP] = q_amplitude
+    c[C_GAIN] = gain
+    c[C_MAXRATE] = max_rate
+    return c
+
+
+@jit
+def _deviator_rate(ctrl, sums, vol, t, dt):
+    """The axial strain rate (compression > 0) of a DEVIATOR axis over the step from t."""
+    w = ctrl[C_OMEGA]
+    now = ctrl[C_QMEAN] + ctrl[C_QAMP] * math.sin(w * (t - ctrl[C_T0]))
+    then = ctrl[C_QMEAN] + ctrl[C_QAMP] * math.sin(w * (t + dt - ctrl[C_T0]))
+    q = (sums[8] - 0.5 * (sums[0] + sums[4])) / vol
+    stiff = sums[11] / vol
+    maxr = ctrl[C_MAXRATE]
+    need = (then - now) + ctrl[C_GAIN] * (then - q)
+    if stiff > 0.0:
+        rate = need / (stiff * dt)
+    else:
+        rate = maxr if need > 0.0 else -maxr
+    return min(max(rate, -maxr), maxr)
+
+
 @jit
 def _fluid_volume(L, ctrl, sums, vol, dt, fixed, nfluid):
     """The strain rate of the FLUID axes: one Newton step towards eps_v = C (p0 - p')."""
@@ -132,6 +173,8 @@ def _control(L, ctrl, sums, vol, t, dt):
         elif mode == FLUID:
             nfluid += 1
             continue
+        elif mode == DEVIATOR:
+            rate = _deviator_rate(ctrl, sums, vol, t, dt)
         else:
             err = ctrl[C_TARGET + k] - sums[4 * k] / vol
             stiff = sums[9 + k] / vol

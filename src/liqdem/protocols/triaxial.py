@@ -11,6 +11,10 @@ stresses are compression-positive, p = tr(sigma)/3, q = sigma_zz - (sigma_xx + s
 
 * :class:`CyclicTest`: eps_zz_dot = eps_max 2 pi f cos(2 pi f t) (eq. 2); one row per cycle and
   the liquefaction criterion q_max(N) <= delta_f q_max(1) (N_U), or censoring at a cycle cap.
+* :class:`StressCyclicTest`: the deviator follows q = 2 CSR p'0 sin(2 pi f t) under a servo on
+  the axial strain rate, the lateral strains keeping the volume (or following the pore fluid);
+  one row per cycle with its strain range and r_u, and the cycle at which each laboratory
+  criterion is first met: single-amplitude axial strain, double-amplitude axial strain, r_u.
 * :class:`MonotonicTest`: compression at a constant strain rate, at constant volume (undrained)
   or with the lateral stresses servoed at the confining pressure (drained).
 
@@ -26,7 +30,15 @@ from collections.abc import Callable
 import numpy as np
 import pandas as pd
 
-from ..dem import SAMPLE_FIELDS, System, fluid_control, inertial_number, strain_control, stress_control
+from ..dem import (
+    SAMPLE_FIELDS,
+    System,
+    deviator_control,
+    fluid_control,
+    inertial_number,
+    strain_control,
+    stress_control,
+)
 from ..dem.engine import solid_volume as spheres_volume
 
 COL = {name: k for k, name in enumerate(SAMPLE_FIELDS)}
@@ -242,6 +254,105 @@ class CyclicTest(_Test):
             row = dict(zip(cols, (float(v) for v in values), strict=True))
             row["cycle"] = int(row["cycle"])
             self.cycles.append(row)
+
+
+CRITERIA = {  # the name of each stress-controlled criterion: (cycle column, its limit's config key)
+    "single-amplitude": ("eps_single_amplitude_pct", "single_amplitude_pct"),
+    "double-amplitude": ("eps_double_amplitude_pct", "double_amplitude_pct"),
+    "pore-pressure": ("r_u_max", "r_u_limit"),
+}
+
+
+def first_cycle_reaching(values, limit: float) -> int | None:
+    """The first cycle (1-based) whose value reaches ``limit``; None if none does."""
+    hit = np.nonzero(np.asarray(values, dtype=float) >= limit)[0]
+    return int(hit[0]) + 1 if hit.size else None
+
+
+class StressCyclicTest(CyclicTest):
+    """Stress-controlled cyclic test, undrained: q = 2 CSR p'0 sin(2 pi f t).
+
+    The axial strain rate servoes q (:func:`liqdem.dem.engine.deviator_control`), capped at
+    ``2 pi f max_rate_strain`` so that a specimen that has lost its stiffness strains at a bounded
+    rate (the actuator of a laboratory press has a bounded speed too). Each cycle records its
+    axial strain range (eps_max, eps_min, single and double amplitude) and r_u_max; N at each
+    criterion is the first cycle that reaches its limit. The test ends when all criteria are met,
+    when |eps_zz| reaches ``strain_limit``, or at the cycle cap; criteria not met are censored.
+    """
+
+    def __init__(self, system: System, csr: float, frequency_hz: float, max_cycles: int,
+                 limits: dict[str, float], criterion: str = "single-amplitude", strain_limit_pct: float = 10.0,
+                 max_rate_strain_pct: float = 5.0, servo_gain: float = 0.1, samples_per_cycle: int = 400,
+                 fluid_compliance: float = 0.0):
+        super().__init__(system, max_rate_strain_pct, frequency_hz, max_cycles,
+                         samples_per_cycle=samples_per_cycle, fluid_compliance=fluid_compliance)
+        self.csr = float(csr)
+        self.q_amplitude = 2.0 * self.csr * self.p0
+        self.limits = {name: float(limits[name]) for name in CRITERIA}
+        if criterion not in CRITERIA:
+            raise ValueError(f"criterion {criterion!r}: allowed {', '.join(CRITERIA)}")
+        self.criterion = criterion
+        self.strain_limit = float(strain_limit_pct)
+        self.gain = float(servo_gain)
+
+    @classmethod
+    def from_config(cls, system: System, cfg) -> StressCyclicTest:
+        c = cfg.cyclic
+        return cls(system, c.csr, c.frequency_Hz, c.max_cycles,
+                   {name: getattr(c, key) for name, (_, key) in CRITERIA.items()}, criterion=c.criterion,
+                   strain_limit_pct=c.strain_limit_pct, max_rate_strain_pct=c.max_rate_strain_pct,
+                   servo_gain=cfg.numerics.servo_gain, samples_per_cycle=c.samples_per_cycle,
+                   fluid_compliance=fluid_compliance(c))
+
+    def controller(self) -> np.ndarray:
+        return deviator_control(self.q_amplitude, 2.0 * math.pi * self.frequency, self.t0,
+                                max_rate=self.max_strain_rate(), gain=self.gain,
+                                compliance=self.fluid_compliance, p0=self.p0, volume0=self.volume0)
+
+    def run_cycle(self, chunks: int = 40, on_chunk: Callable[[float], None] | None = None) -> dict:
+        row = super().run_cycle(chunks, on_chunk)
+        t = self.samples[:, COL["t"]]
+        n = row["cycle"]
+        inside = (t >= self.t0 + (n - 1) * self.period - 0.5 * self.system.dt)
+        rows = self.samples[inside]
+        eps = self.observe(rows)["eps_zz_pct"].to_numpy()
+        eps = np.append(eps, -math.log(self.system.H[2, 2] / self.H0[2]) * 100.0)
+        row.update(eps_max_pct=float(eps.max()), eps_min_pct=float(eps.min()),
+                   eps_single_amplitude_pct=float(np.abs(eps).max()),
+                   eps_double_amplitude_pct=float(eps.max() - eps.min()),
+                   q_target_kPa=self.q_amplitude / 1e3,
+                   rate_max_pct_s=float(np.abs(rows[:, COL["rate_zz"]]).max() * 100.0) if rows.shape[0] else 0.0)
+        return row
+
+    def inertial_number(self, d50_m: float) -> float:
+        """At the fastest axial strain rate of the cycles before the first criterion is met (all
+        cycles if none is; the first cycle if it meets one; the cap before any cycle), at p'0.
+        A liquefied specimen strains at the cap, and with no p' left there is no quasi-static
+        reading of it anyway."""
+        if not self.cycles:
+            return super().inertial_number(d50_m)
+        met = [n for n in map(self.n_at, CRITERIA) if n is not None]
+        n = max(1, min(met) - 1) if met else len(self.cycles)
+        rate = max(c["rate_max_pct_s"] for c in self.cycles[:n]) / 100.0
+        return inertial_number(rate, d50_m, self.system.density, self.p0)
+
+    def n_at(self, name: str) -> int | None:
+        """N at criterion ``name`` (one of CRITERIA), or None while it is not met."""
+        column, _ = CRITERIA[name]
+        return first_cycle_reaching([c[column] for c in self.cycles], self.limits[name])
+
+    @property
+    def n_liquefied(self) -> int | None:
+        return self.n_at(self.criterion)
+
+    @property
+    def stopped_by_strain(self) -> bool:
+        return bool(self.cycles) and self.cycles[-1]["eps_single_amplitude_pct"] >= self.strain_limit
+
+    @property
+    def finished(self) -> bool:
+        return (all(self.n_at(name) is not None for name in CRITERIA) or self.stopped_by_strain
+                or len(self.cycles) >= self.max_cycles)
 
 
 class MonotonicTest(_Test):
