@@ -141,7 +141,7 @@ def test_cli_runs_reports_every_criterion_and_resumes(specimens, tmp_path):
     full = tmp_path / "full"
     res = CliRunner().invoke(main, [*args, "--max-cycles", "4", "-o", str(full)])
     assert res.exit_code == 0, res.output
-    row = json.loads(res.output)
+    row = json.loads(res.stdout)
     assert row["csr"] == 0.3 and row["criterion"] == "single-amplitude axial strain >= 2.5 %"
     s = api.RunDir(full).read()["summary"]
     assert s["control"] == "stress" and s["q_amplitude_kPa"] == pytest.approx(0.6 * s["p0_kPa"])
@@ -169,5 +169,5 @@ def test_a_backbone_reference_is_refused_under_stress_control(tmp_path):
     res = CliRunner().invoke(main, ["cyclic", "--csr", "0.2", "--reference", str(tmp_path), "-o",
                                     str(tmp_path / "x")])
     assert res.exit_code == 2
-    assert "strain-controlled tests" in res.output
+    assert "for strain-controlled triaxial tests" in res.output
     assert not (tmp_path / "x").exists()

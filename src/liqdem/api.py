@@ -161,10 +161,23 @@ def _checkpoint(run: RunDir, test) -> None:
 
 
 def cyclic_test(system, cfg: Config):
-    """The cyclic test ``cfg.cyclic`` describes on ``system``: strain- or stress-controlled."""
+    """The cyclic test ``cfg.cyclic`` describes on ``system``: triaxial or simple shear, strain-
+    or stress-controlled."""
+    from .protocols.simple_shear import SimpleShearTest, StressSimpleShearTest
     from .protocols.triaxial import CyclicTest, StressCyclicTest
 
-    return (StressCyclicTest if cfg.cyclic.control == "stress" else CyclicTest).from_config(system, cfg)
+    kinds = {("triaxial", "strain"): CyclicTest, ("triaxial", "stress"): StressCyclicTest,
+             ("simple-shear", "strain"): SimpleShearTest, ("simple-shear", "stress"): StressSimpleShearTest}
+    return kinds[cfg.cyclic.test, cfg.cyclic.control].from_config(system, cfg)
+
+
+def _shear(cfg: Config) -> bool:
+    return cfg.cyclic.test == "simple-shear"
+
+
+def _peak_ratio(row: dict) -> float:
+    """q_max / q_max,1 (triaxial) or tau_max / tau_max,1 (simple shear) of a cycle row."""
+    return row["tau_max_ratio"] if "tau_max_ratio" in row else row["q_max_ratio"]
 
 
 def cyclic(cfg: Config, specimen: str | Path | None, out: str | Path, force: bool = False,
@@ -173,9 +186,10 @@ def cyclic(cfg: Config, specimen: str | Path | None, out: str | Path, force: boo
     after every cycle."""
     from .config import ConfigError
 
-    if reference is not None and cfg.cyclic.control == "stress":
-        raise ConfigError(f"--reference {reference}: a backbone reference is for strain-controlled tests; "
-                          f"cyclic.control = 'stress' reports the strain and pore-pressure criteria instead")
+    if reference is not None and (cfg.cyclic.control == "stress" or _shear(cfg)):
+        raise ConfigError(f"--reference {reference}: a backbone reference is for strain-controlled triaxial "
+                          f"tests (here cyclic.test = {cfg.cyclic.test!r}, cyclic.control = "
+                          f"{cfg.cyclic.control!r})")
     if specimen is None:
         specimen = cached_specimen(cfg, progress=progress, message=message).path
     q_ref, ref_note = _reference_q(reference, cfg.cyclic.strain_pct)
@@ -236,11 +250,20 @@ def _reference_q(reference, strain_pct):
 
 
 def _loading(test, cfg: Config) -> dict:
-    """What a cyclic test prescribes: the strain amplitude, or the CSR and its deviator."""
+    """What a cyclic test prescribes: the strain amplitude, or the CSR and its stress."""
     c = cfg.cyclic
+    out = {"test": c.test}
+    if _shear(cfg):
+        out["sigma_v0_kPa"] = test.sigma_v0 / 1e3
     if c.control == "stress":
-        return {"csr": c.csr, "q_amplitude_kPa": test.q_amplitude / 1e3}
-    return {"strain_pct": c.strain_pct}
+        out["csr"] = c.csr
+        if _shear(cfg):
+            out["tau_amplitude_kPa"] = test.tau_amplitude / 1e3
+        else:
+            out["q_amplitude_kPa"] = test.q_amplitude / 1e3
+    else:
+        out["strain_pct"] = c.strain_pct
+    return out
 
 
 def _criteria(test, cfg: Config) -> dict:
@@ -250,10 +273,15 @@ def _criteria(test, cfg: Config) -> dict:
 
     c = cfg.cyclic
     if c.control != "stress":
-        return {"criterion": f"q_max(N) <= {c.delta_f:g} q_max(1)"}
-    texts = {"single-amplitude": f"single-amplitude axial strain >= {c.single_amplitude_pct:g} %",
-             "double-amplitude": f"double-amplitude axial strain >= {c.double_amplitude_pct:g} %",
-             "pore-pressure": f"r_u >= {c.r_u_limit:g}"}
+        peak = "tau_max" if _shear(cfg) else "q_max"
+        return {"criterion": f"{peak}(N) <= {c.delta_f:g} {peak}(1)"}
+    if _shear(cfg):
+        texts = {"single-amplitude": f"single-amplitude shear strain >= {c.shear_single_amplitude_pct:g} %",
+                 "double-amplitude": f"double-amplitude shear strain >= {c.shear_double_amplitude_pct:g} %"}
+    else:
+        texts = {"single-amplitude": f"single-amplitude axial strain >= {c.single_amplitude_pct:g} %",
+                 "double-amplitude": f"double-amplitude axial strain >= {c.double_amplitude_pct:g} %"}
+    texts["pore-pressure"] = f"r_u >= {c.r_u_limit:g}"
     out = {"criterion": texts[c.criterion]}
     for name in CRITERIA:
         n = test.n_at(name)
@@ -281,7 +309,7 @@ def _run_cyclic(run: RunDir, test, cfg: Config, q_ref, progress) -> RunDir:
                     elapsed = time.perf_counter() - t_wall
                     rate = (test.system.steps - steps0) / max(elapsed, 1e-9)
                     progress("cyclic", {"cycle": n, "fraction": frac - (n - 1),
-                                        "ratio": test.cycles[-1]["q_max_ratio"] if test.cycles else 1.0,
+                                        "ratio": _peak_ratio(test.cycles[-1]) if test.cycles else 1.0,
                                         "steps_per_s": rate, "max_cycles": test.max_cycles,
                                         "steps_per_cycle": test.steps_per_cycle})
             test.run_cycle(on_chunk=tick)
@@ -314,7 +342,8 @@ def _run_cyclic(run: RunDir, test, cfg: Config, q_ref, progress) -> RunDir:
         **_criteria(test, cfg),
         "cycles_run": len(test.cycles),
         "max_cycles": test.max_cycles,
-        "q_max_1_kPa": test.cycles[0]["q_max_kPa"],
+        **({"tau_max_1_kPa": test.cycles[0]["tau_max_kPa"]} if _shear(cfg)
+           else {"q_max_1_kPa": test.cycles[0]["q_max_kPa"]}),
         "inertial_number": inertial,
         "dt_s": test.system.dt,
         "steps": test.system.steps - test.step0,
@@ -327,7 +356,7 @@ def _run_cyclic(run: RunDir, test, cfg: Config, q_ref, progress) -> RunDir:
     if q_ref is not None:
         cycles["delta_s"] = cycles["q_max_kPa"] / q_ref
     else:
-        cycles["delta_s"] = cycles["q_max_ratio"]
+        cycles["delta_s"] = cycles["tau_max_ratio" if _shear(cfg) else "q_max_ratio"]
     write_csv(run.path / "cycles.csv", cycles)
     from .store import save_state
 

@@ -199,7 +199,10 @@ def _next_free(path):
 @main.command()
 @click.argument("specimen", required=False, type=click.Path())
 @click.option("--strain", type=float, help="axial strain amplitude, percent [0.1]")
-@click.option("--csr", type=float, help="stress-controlled instead: cyclic stress ratio q_ampl / (2 p'0)")
+@click.option("--csr", type=float, help="stress-controlled instead: cyclic stress ratio q_ampl / (2 p'0), "
+                                        "or tau_ampl / sigma'v0 in simple shear")
+@click.option("--simple-shear", "simple_shear", is_flag=True, default=None,
+              help="cyclic simple shear at constant volume (--strain is then gamma)")
 @click.option("--frequency", type=float, help="loading frequency, Hz [0.0083]")
 @click.option("--max-cycles", type=int, help="cycle cap; a run that does not liquefy is censored [200]")
 @click.option("--friction", type=float, help="test friction angle, degrees [the specimen's]")
@@ -207,10 +210,11 @@ def _next_free(path):
 @click.option("-o", "--output", type=click.Path(), help="run directory [runs/cyclic-<strain>pct]")
 @click.option("--resume", "resume_dir", type=click.Path(), help="continue an interrupted run")
 @run_options
-def cyclic(specimen, strain, csr, frequency, max_cycles, friction, reference, output, resume_dir,
+def cyclic(specimen, strain, csr, simple_shear, frequency, max_cycles, friction, reference, output, resume_dir,
            config_file, sets, effects, force, fmt, quiet):
-    """Cyclic undrained (constant-volume) test to liquefaction: strain-controlled (--strain, the
-    paper's test) or stress-controlled (--csr, or cyclic.control = "stress").
+    """Cyclic undrained (constant-volume) test to liquefaction: triaxial or, with --simple-shear,
+    simple shear; strain-controlled (--strain, the paper's test) or stress-controlled (--csr, or
+    cyclic.control = "stress").
 
     A stress-controlled test reports N at the single-amplitude (2.5 %) and double-amplitude (5 %)
     axial strain and at r_u >= 0.95; N_U is cyclic.criterion's. Without SPECIMEN the default
@@ -232,10 +236,12 @@ def cyclic(specimen, strain, csr, frequency, max_cycles, friction, reference, ou
             "cyclic.strain_pct": strain, "cyclic.frequency_Hz": frequency, "cyclic.csr": csr,
             "cyclic.control": "stress" if csr is not None else ("strain" if strain is not None else None),
             "cyclic.max_cycles": max_cycles, "material.friction_deg": friction,
+            "cyclic.test": "simple-shear" if simple_shear else None,
         })
         stress = cfg.cyclic.control == "stress"
-        out = output or _next_free(f"runs/cyclic-csr{cfg.cyclic.csr:g}" if stress
-                                   else f"runs/cyclic-{cfg.cyclic.strain_pct:g}pct")
+        kind = "css" if cfg.cyclic.test == "simple-shear" else "cyclic"
+        out = output or _next_free(f"runs/{kind}-csr{cfg.cyclic.csr:g}" if stress
+                                   else f"runs/{kind}-{cfg.cyclic.strain_pct:g}pct")
         with Reporter(_cyclic_progress, quiet=quiet) as rep:
             rep.message(f"writing to {out}")
             run = _guard(api.cyclic, cfg, specimen, out, force=force, reference=reference,
@@ -245,10 +251,12 @@ def cyclic(specimen, strain, csr, frequency, max_cycles, friction, reference, ou
     for w in doc.get("warnings", []):
         click.echo(f"warning: {w}", err=True)
     loading = {"csr": s["csr"]} if s.get("control") == "stress" else {"strain_pct": s["strain_pct"]}
-    row = {"run": str(run.path), **loading, "p0_kPa": s["p0_kPa"], "e0": s["e0"], "N_U": s["N_U"],
-           "criterion": s.get("criterion", ""),
+    row = {"run": str(run.path), "test": s.get("test", "triaxial"), **loading, "p0_kPa": s["p0_kPa"],
+           **({"sigma_v0_kPa": s["sigma_v0_kPa"]} if "sigma_v0_kPa" in s else {}),
+           "e0": s["e0"], "N_U": s["N_U"], "criterion": s.get("criterion", ""),
            **{k: s[k] for k in ("N_single_amplitude", "N_double_amplitude", "N_pore_pressure") if k in s},
-           "cycles_run": s["cycles_run"], "q_max_1_kPa": s["q_max_1_kPa"],
+           "cycles_run": s["cycles_run"],
+           **{k: s[k] for k in ("q_max_1_kPa", "tau_max_1_kPa") if k in s},
            "inertial_number": s["inertial_number"], "steps": s["steps"], "wall_s": s["wall_s"]}
     emit([row], fmt, title="cyclic test")
 

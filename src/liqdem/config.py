@@ -100,11 +100,17 @@ class Numerics:
 class Cyclic:
     """Cyclic undrained triaxial test: strain-controlled (paper, eq. 1-2) or stress-controlled."""
 
+    test: str = _f("triaxial", "the test: cyclic triaxial (axial strain eps_zz, deviator q) or cyclic simple shear "
+                               "in the x-z plane at constant volume (shear strain gamma, tau, CSR = tau / sigma'v0; "
+                               "consolidate the specimen with sample.k0 for the laboratory's K0 state)",
+                   choices=("triaxial", "simple-shear"))
     control: str = _f("strain", "what the loading prescribes: the axial strain (eps_max, the paper's test, "
                                 "N_U by q_max(N) <= delta_f q_max(1)) or the deviator stress (CSR, N_U by "
                                 "the strain or pore-pressure criterion)", choices=("strain", "stress"))
-    strain_pct: float = _f(0.1, "axial strain amplitude eps_max", 0, 20, True)
-    csr: float = _f(0.2, "stress control: cyclic stress ratio CSR = q_ampl / (2 p'0)", 0, 5, True)
+    strain_pct: float = _f(0.1, "strain amplitude: axial eps_max (triaxial) or shear gamma_max (simple shear)",
+                           0, 20, True)
+    csr: float = _f(0.2, "stress control: cyclic stress ratio, q_ampl / (2 p'0) (triaxial) or tau_ampl / "
+                         "sigma'v0 (simple shear)", 0, 5, True)
     criterion: str = _f("single-amplitude", "stress control: the criterion whose cycle is N_U (all three are "
                                             "reported): single-amplitude axial strain, double-amplitude axial "
                                             "strain or r_u", choices=("single-amplitude", "double-amplitude",
@@ -113,11 +119,15 @@ class Cyclic:
                                      0, 50, True)
     double_amplitude_pct: float = _f(5.0, "stress control: liquefied when eps_max - eps_min in a cycle reaches "
                                           "this", 0, 100, True)
+    shear_single_amplitude_pct: float = _f(3.0, "stress-controlled simple shear: liquefied when max |gamma| in a "
+                                                "cycle reaches this (3.5 is the other common choice)", 0, 50, True)
+    shear_double_amplitude_pct: float = _f(6.0, "stress-controlled simple shear: liquefied when gamma_max - "
+                                                "gamma_min in a cycle reaches this", 0, 100, True)
     r_u_limit: float = _f(0.95, "stress control: liquefied when r_u = 1 - p'/p'0 in a cycle reaches this", 0, 1,
                           True)
-    strain_limit_pct: float = _f(10.0, "stress control: the test stops when |eps_zz| reaches this (criteria not met "
-                                       "by then are censored)", 0, 50, True)
-    max_rate_strain_pct: float = _f(5.0, "stress control: the axial strain rate is capped at 2 pi f times this, "
+    strain_limit_pct: float = _f(10.0, "stress control: the test stops when |eps_zz| (or |gamma|) reaches this "
+                                       "(criteria not met by then are censored)", 0, 50, True)
+    max_rate_strain_pct: float = _f(5.0, "stress control: the axial (or shear) strain rate is capped at 2 pi f x this, "
                                          "the peak rate of a strain cycle of this amplitude (a liquefied "
                                          "specimen then strains at most pi times this double amplitude in a "
                                          "cycle)", 0, None, True)

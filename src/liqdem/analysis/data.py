@@ -102,9 +102,13 @@ def summarize_run(run_dir: str | Path) -> dict:
     row["p0_kPa"] = _num(sample.get("pressure_kPa", s.get("p0_kPa")))
     row["strain_amp_pct"] = _num(s.get("strain_pct", cyc.get("strain_pct")))
     row["max_cycles"] = s.get("max_cycles", cyc.get("max_cycles"))
+    where = run_dir / "run.toml"
+    test, control = cyc.get("test", "triaxial"), cyc.get("control", "strain")
+    if (test, control) != ("triaxial", "strain"):
+        raise DataError(f"{where}: a {control}-controlled {test} test (cyclic.test = {test!r}, cyclic.control = "
+                        f"{control!r}); N_U tables and Woehler fits read strain-controlled triaxial runs")
     if status != "complete":
         return row
-    where = run_dir / "run.toml"
     missing = [k for k in _RUN_KEYS if k not in s]
     if missing:
         raise DataError(f"{where}: [summary] lacks {', '.join(missing)}")

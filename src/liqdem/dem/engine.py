@@ -42,8 +42,12 @@ C_COMPLIANCE, C_P0, C_LNV0 = 16, 17, 18
 # a DEVIATOR axis (z) follows the deviator q = s_zz - (s_xx + s_yy) / 2 to the target
 # QMEAN + QAMP sin(OMEGA (t - T0)) (see deviator_control)
 C_QMEAN, C_QAMP = 19, 20
-N_CONTROL = 21
+# simple shear in the x-z plane, L_xz = d(gamma)/dt: none, strain-controlled (rate amplitude
+# SHEAR_AMP = gamma_amp OMEGA) or stress-controlled (tau = SHEAR_AMP sin(OMEGA (t - T0)), Pa)
+C_SHEAR_MODE, C_SHEAR_AMP = 21, 22
+N_CONTROL = 23
 STRAIN, STRESS, FLUID, DEVIATOR = 0.0, 1.0, 2.0, 3.0
+NO_SHEAR, SHEAR_STRAIN, SHEAR_STRESS = 0.0, 1.0, 2.0
 # affine bulk stiffness from the axial ones, sum_k kn |d|^2 n_k^4: an isotropic fabric has
 # <sum_k n_k^4> = 3/5, and K = sum kn |d|^2 / (9 V)
 BULK_FROM_AXIAL = 5.0 / 27.0
@@ -51,7 +55,7 @@ BULK_FROM_AXIAL = 5.0 / 27.0
 # rows of the sample table written by the chunk
 SAMPLE_FIELDS = (
     "t", "Hxx", "Hyy", "Hzz", "sxx", "syy", "szz", "sxy", "sxz", "syz",
-    "contacts", "unbalanced", "rate_xx", "rate_yy", "rate_zz",
+    "contacts", "unbalanced", "rate_xx", "rate_yy", "rate_zz", "Hxz", "rate_xz",
 )
 N_SAMPLE = len(SAMPLE_FIELDS)
 N_SUMS = 14
@@ -131,6 +135,49 @@ def deviator_control(q_amplitude, omega, t0, max_rate, gain=0.1, q_mean=0.0, com
     return c
 
 
+def shear_control(omega, t0, gamma_amplitude=None, tau_amplitude=None, max_rate=0.0, gain=0.1):
+    """Cyclic simple shear at constant height and volume: every normal strain rate zero, the cell
+    sheared in the x-z plane (x velocity growing with z, L_xz = d gamma / dt).
+
+    Strain control (``gamma_amplitude``): gamma = gamma_amplitude sin(omega (t - t0)). Stress
+    control (``tau_amplitude``, Pa): the shear rate servoes tau = -sigma_xz (compression-positive
+    stresses, so tau > 0 goes with gamma > 0) to ``tau_amplitude sin(omega (t - t0))``, feed-forward
+    plus ``gain`` times the error over an affine shear stiffness (sum kn |d|^2 (n_x^4 + n_z^4) / 6V,
+    which an isotropic fabric's sum kn |d|^2 n_x^2 n_z^2 / V equals), capped at ``max_rate``.
+    """
+    if (gamma_amplitude is None) == (tau_amplitude is None):
+        raise ValueError("give one of gamma_amplitude and tau_amplitude")
+    c = strain_control(omega=omega, t0=t0)
+    c[C_GAIN] = gain
+    c[C_MAXRATE] = max_rate
+    if gamma_amplitude is not None:
+        c[C_SHEAR_MODE] = SHEAR_STRAIN
+        c[C_SHEAR_AMP] = gamma_amplitude * omega
+    else:
+        c[C_SHEAR_MODE] = SHEAR_STRESS
+        c[C_SHEAR_AMP] = tau_amplitude
+    return c
+
+
+@jit
+def _shear_rate(ctrl, sums, vol, t, dt):
+    """L_xz over the step from t."""
+    w = ctrl[C_OMEGA]
+    if ctrl[C_SHEAR_MODE] == SHEAR_STRAIN:
+        return ctrl[C_SHEAR_AMP] * math.cos(w * (t + 0.5 * dt - ctrl[C_T0]))
+    now = ctrl[C_SHEAR_AMP] * math.sin(w * (t - ctrl[C_T0]))
+    then = ctrl[C_SHEAR_AMP] * math.sin(w * (t + dt - ctrl[C_T0]))
+    tau = -0.5 * (sums[2] + sums[6]) / vol
+    stiff = (sums[9] + sums[11]) / (6.0 * vol)
+    maxr = ctrl[C_MAXRATE]
+    need = (then - now) + ctrl[C_GAIN] * (then - tau)
+    if stiff > 0.0:
+        rate = need / (stiff * dt)
+    else:
+        rate = maxr if need > 0.0 else -maxr
+    return min(max(rate, -maxr), maxr)
+
+
 @jit
 def _deviator_rate(ctrl, sums, vol, t, dt):
     """The axial strain rate (compression > 0) of a DEVIATOR axis over the step from t."""
@@ -188,6 +235,7 @@ def _control(L, ctrl, sums, vol, t, dt):
         fixed += rate
     if nfluid > 0:
         _fluid_volume(L, ctrl, sums, vol, dt, fixed, nfluid)
+    L[0, 2] = _shear_rate(ctrl, sums, vol, t, dt) if ctrl[C_SHEAR_MODE] != NO_SHEAR else 0.0
 
 
 @jit
@@ -218,7 +266,7 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, live, 
     cap = samples.shape[0]
     d_ref = np.empty(s.shape[0])  # the integrator's scratch, once per chunk
     d_near = np.empty(s.shape[0])
-    control_reads_sums = False
+    control_reads_sums = ctrl[C_SHEAR_MODE] == SHEAR_STRESS
     for k in range(3):
         if ctrl[C_MODE + k] != STRAIN:
             control_reads_sums = True
@@ -256,6 +304,8 @@ def run_steps(s, u, w, r, inv_m, inv_I, H, L, clock, pi, pj, shift, hist, live, 
             row[12] = -L[0, 0]
             row[13] = -L[1, 1]
             row[14] = -L[2, 2]
+            row[15] = H[0, 2]
+            row[16] = L[0, 2]
             nsamp += 1
             if not (math.isfinite(row[4]) and math.isfinite(row[5]) and math.isfinite(row[6])):
                 return step, STATUS_DIVERGED, nsamp

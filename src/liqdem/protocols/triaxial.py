@@ -92,6 +92,8 @@ def state_row(system: System, m: dict) -> np.ndarray:
     row[COL["sxy"]], row[COL["sxz"]], row[COL["syz"]] = sig[0, 1], sig[0, 2], sig[1, 2]
     row[COL["contacts"]] = m["contacts"]
     row[COL["unbalanced"]] = m["unbalanced"]
+    row[COL["Hxz"]] = system.H[0, 2]
+    row[COL["rate_xz"]] = system.L[0, 2]
     return row
 
 
@@ -161,6 +163,9 @@ class _Test:
         self.p0 = float(st["p0"])
         self.t0 = float(st["t0"])
         self.samples = np.array(st["samples"])
+        if self.samples.shape[1] < len(SAMPLE_FIELDS):  # a checkpoint from before the shear columns
+            pad = np.zeros((self.samples.shape[0], len(SAMPLE_FIELDS) - self.samples.shape[1]))
+            self.samples = np.concatenate([self.samples, pad], axis=1)
         self.sample_every = int(st["sample_every"])
         self.step0 = int(st["step0"])
 
@@ -217,6 +222,15 @@ class CyclicTest(_Test):
     def run_cycle(self, chunks: int = 40, on_chunk: Callable[[float], None] | None = None) -> dict:
         """Run the next whole cycle and return its row (also appended to ``cycles``)."""
         n = len(self.cycles) + 1
+        rows = self.run_period(n, chunks, on_chunk)
+        row = {"cycle": n, **cycle_row(self.observe(rows), self.p0 / 1e3)}
+        q_ref = self.cycles[0]["q_max_kPa"] if self.cycles else row["q_max_kPa"]
+        row["q_max_ratio"] = row["q_max_kPa"] / q_ref if q_ref else math.nan
+        self.cycles.append(row)
+        return row
+
+    def run_period(self, n: int, chunks: int = 40, on_chunk: Callable[[float], None] | None = None) -> np.ndarray:
+        """Run cycle ``n`` (1-based) to its end and return its sample rows, the end state last."""
         ctrl = self.controller()
         dt = self.system.dt
         # the cycle ends on the step that crosses t_end (global step count, so resume is exact)
@@ -233,12 +247,7 @@ class CyclicTest(_Test):
         end_row = state_row(self.system, self.system.measure())
         t = self.samples[:, COL["t"]]
         inside = (t >= self.t0 + (n - 1) * self.period - 0.5 * dt)
-        rows = np.concatenate([self.samples[inside], end_row[None, :]])
-        row = {"cycle": n, **cycle_row(self.observe(rows), self.p0 / 1e3)}
-        q_ref = self.cycles[0]["q_max_kPa"] if self.cycles else row["q_max_kPa"]
-        row["q_max_ratio"] = row["q_max_kPa"] / q_ref if q_ref else math.nan
-        self.cycles.append(row)
-        return row
+        return np.concatenate([self.samples[inside], end_row[None, :]])
 
     def state(self) -> dict:
         st = self._base_state()
@@ -269,30 +278,85 @@ def first_cycle_reaching(values, limit: float) -> int | None:
     return int(hit[0]) + 1 if hit.size else None
 
 
-class StressCyclicTest(CyclicTest):
+def strain_range(strain_pct: np.ndarray, prefix: str) -> dict:
+    """The strain figures of one cycle: max, min, single amplitude (largest |value|, from the
+    start of the test) and double amplitude (max - min), percent."""
+    return {f"{prefix}_max_pct": float(strain_pct.max()), f"{prefix}_min_pct": float(strain_pct.min()),
+            f"{prefix}_single_amplitude_pct": float(np.abs(strain_pct).max()),
+            f"{prefix}_double_amplitude_pct": float(strain_pct.max() - strain_pct.min())}
+
+
+class LaboratoryCriteria:
+    """What a stress-controlled cyclic test reports: N at each laboratory criterion, the first
+    cycle whose figure (``criteria``: name -> (cycle column, config key of its limit)) reaches its
+    limit; N_U is ``criterion``'s. The test ends when all are met, when the single amplitude
+    reaches ``strain_limit`` (percent), or at the cycle cap; criteria not met are censored.
+    Each cycle row holds ``rate_max_pct_s``, the fastest strain rate of the cycle."""
+
+    criteria: dict[str, tuple[str, str]] = CRITERIA
+    cycles: list[dict]
+    limits: dict[str, float]
+    criterion: str
+    strain_limit: float
+    max_cycles: int
+
+    def _set_criteria(self, limits: dict[str, float], criterion: str, strain_limit_pct: float) -> None:
+        if criterion not in self.criteria:
+            raise ValueError(f"criterion {criterion!r}: allowed {', '.join(self.criteria)}")
+        self.limits = {name: float(limits[name]) for name in self.criteria}
+        self.criterion = criterion
+        self.strain_limit = float(strain_limit_pct)
+
+    def n_at(self, name: str) -> int | None:
+        """N at criterion ``name``, or None while it is not met."""
+        column, _ = self.criteria[name]
+        return first_cycle_reaching([c[column] for c in self.cycles], self.limits[name])
+
+    @property
+    def n_liquefied(self) -> int | None:
+        return self.n_at(self.criterion)
+
+    @property
+    def stopped_by_strain(self) -> bool:
+        column, _ = self.criteria["single-amplitude"]
+        return bool(self.cycles) and self.cycles[-1][column] >= self.strain_limit
+
+    @property
+    def finished(self) -> bool:
+        return (all(self.n_at(name) is not None for name in self.criteria) or self.stopped_by_strain
+                or len(self.cycles) >= self.max_cycles)
+
+    def fastest_rate_before_liquefaction(self) -> float:
+        """The fastest strain rate (1/s) of the cycles before the first criterion is met (all
+        cycles if none is), leaving out the first cycle where there are others: its start holds
+        the servo's take-over of the specimen's own initial stress (a small packing starts with
+        a deviator or a shear stress of a few kPa), strained off at up to the cap."""
+        met = [n for n in map(self.n_at, self.criteria) if n is not None]
+        n = max(1, min(met) - 1) if met else len(self.cycles)
+        rows = self.cycles[1:n] if n > 1 else self.cycles[:1]
+        return max(c["rate_max_pct_s"] for c in rows) / 100.0
+
+
+class StressCyclicTest(LaboratoryCriteria, CyclicTest):
     """Stress-controlled cyclic test, undrained: q = 2 CSR p'0 sin(2 pi f t).
 
     The axial strain rate servoes q (:func:`liqdem.dem.engine.deviator_control`), capped at
     ``2 pi f max_rate_strain`` so that a specimen that has lost its stiffness strains at a bounded
     rate (the actuator of a laboratory press has a bounded speed too). Each cycle records its
-    axial strain range (eps_max, eps_min, single and double amplitude) and r_u_max; N at each
-    criterion is the first cycle that reaches its limit. The test ends when all criteria are met,
-    when |eps_zz| reaches ``strain_limit``, or at the cycle cap; criteria not met are censored.
+    axial strain range (eps_max, eps_min, single and double amplitude) and r_u_max; the criteria
+    are those of :class:`LaboratoryCriteria`.
     """
 
     def __init__(self, system: System, csr: float, frequency_hz: float, max_cycles: int,
                  limits: dict[str, float], criterion: str = "single-amplitude", strain_limit_pct: float = 10.0,
                  max_rate_strain_pct: float = 5.0, servo_gain: float = 0.1, samples_per_cycle: int = 400,
                  fluid_compliance: float = 0.0):
+        # the parent's amplitude is the strain amplitude whose peak rate is the cap
         super().__init__(system, max_rate_strain_pct, frequency_hz, max_cycles,
                          samples_per_cycle=samples_per_cycle, fluid_compliance=fluid_compliance)
         self.csr = float(csr)
         self.q_amplitude = 2.0 * self.csr * self.p0
-        self.limits = {name: float(limits[name]) for name in CRITERIA}
-        if criterion not in CRITERIA:
-            raise ValueError(f"criterion {criterion!r}: allowed {', '.join(CRITERIA)}")
-        self.criterion = criterion
-        self.strain_limit = float(strain_limit_pct)
+        self._set_criteria(limits, criterion, strain_limit_pct)
         self.gain = float(servo_gain)
 
     @classmethod
@@ -310,49 +374,23 @@ class StressCyclicTest(CyclicTest):
                                 compliance=self.fluid_compliance, p0=self.p0, volume0=self.volume0)
 
     def run_cycle(self, chunks: int = 40, on_chunk: Callable[[float], None] | None = None) -> dict:
-        row = super().run_cycle(chunks, on_chunk)
-        t = self.samples[:, COL["t"]]
-        n = row["cycle"]
-        inside = (t >= self.t0 + (n - 1) * self.period - 0.5 * self.system.dt)
-        rows = self.samples[inside]
-        eps = self.observe(rows)["eps_zz_pct"].to_numpy()
-        eps = np.append(eps, -math.log(self.system.H[2, 2] / self.H0[2]) * 100.0)
-        row.update(eps_max_pct=float(eps.max()), eps_min_pct=float(eps.min()),
-                   eps_single_amplitude_pct=float(np.abs(eps).max()),
-                   eps_double_amplitude_pct=float(eps.max() - eps.min()),
-                   q_target_kPa=self.q_amplitude / 1e3,
-                   rate_max_pct_s=float(np.abs(rows[:, COL["rate_zz"]]).max() * 100.0) if rows.shape[0] else 0.0)
+        n = len(self.cycles) + 1
+        rows = self.run_period(n, chunks, on_chunk)
+        obs = self.observe(rows)
+        row = {"cycle": n, **cycle_row(obs, self.p0 / 1e3)}
+        row["q_max_ratio"] = row["q_max_kPa"] / self.cycles[0]["q_max_kPa"] if self.cycles else 1.0
+        row.update(strain_range(obs["eps_zz_pct"].to_numpy(), "eps"), q_target_kPa=self.q_amplitude / 1e3,
+                   rate_max_pct_s=float(np.abs(rows[:, COL["rate_zz"]]).max() * 100.0))
+        self.cycles.append(row)
         return row
 
     def inertial_number(self, d50_m: float) -> float:
-        """At the fastest axial strain rate of the cycles before the first criterion is met (all
-        cycles if none is; the first cycle if it meets one; the cap before any cycle), at p'0.
-        A liquefied specimen strains at the cap, and with no p' left there is no quasi-static
-        reading of it anyway."""
+        """At the fastest axial strain rate before the first criterion is met (the cap before any
+        cycle), at p'0. A liquefied specimen strains at the cap, and with no p' left there is no
+        quasi-static reading of it anyway."""
         if not self.cycles:
             return super().inertial_number(d50_m)
-        met = [n for n in map(self.n_at, CRITERIA) if n is not None]
-        n = max(1, min(met) - 1) if met else len(self.cycles)
-        rate = max(c["rate_max_pct_s"] for c in self.cycles[:n]) / 100.0
-        return inertial_number(rate, d50_m, self.system.density, self.p0)
-
-    def n_at(self, name: str) -> int | None:
-        """N at criterion ``name`` (one of CRITERIA), or None while it is not met."""
-        column, _ = CRITERIA[name]
-        return first_cycle_reaching([c[column] for c in self.cycles], self.limits[name])
-
-    @property
-    def n_liquefied(self) -> int | None:
-        return self.n_at(self.criterion)
-
-    @property
-    def stopped_by_strain(self) -> bool:
-        return bool(self.cycles) and self.cycles[-1]["eps_single_amplitude_pct"] >= self.strain_limit
-
-    @property
-    def finished(self) -> bool:
-        return (all(self.n_at(name) is not None for name in CRITERIA) or self.stopped_by_strain
-                or len(self.cycles) >= self.max_cycles)
+        return inertial_number(self.fastest_rate_before_liquefaction(), d50_m, self.system.density, self.p0)
 
 
 class MonotonicTest(_Test):
