@@ -171,3 +171,35 @@ def test_a_backbone_reference_is_refused_under_stress_control(tmp_path):
     assert res.exit_code == 2
     assert "for strain-controlled triaxial tests" in res.output
     assert not (tmp_path / "x").exists()
+
+
+# --- triaxial extension (liqdem monotonic --extension) ----------------------------------------
+
+
+@pytest.mark.slow
+def test_triaxial_extension_drained_and_undrained(specimens, tmp_path):
+    """Undrained: the axial strain falls to -strain_pct at constant volume and q turns negative.
+    Drained: the lateral stresses stay at p0, so the stress path is p' = p0 + q / 3 (q < 0)."""
+    from liqdem.protocols.triaxial import MonotonicTest
+
+    for spec in specimens:
+        system, _ = api.load_specimen(spec)
+        v0 = system.volume
+        und = MonotonicTest(system, 0.052, target_pct=0.3, samples=200, extension=True)
+        und.run()
+        obs = und.observe()
+        assert np.log(system.H[2, 2] / und.H0[2]) * 100.0 == pytest.approx(0.3, rel=1e-3)  # -eps_zz
+        assert (np.diff(obs["eps_zz_pct"]) <= 0).all()
+        assert abs(system.volume / v0 - 1.0) < 1e-9
+        assert obs["q_kPa"].iloc[-1] < -20.0
+        s = und.summary()
+        assert s["q_peak_kPa"] == obs["q_kPa"].min() and s["eps_at_peak_pct"] < 0
+        assert s["q_at_0.2pct_kPa"] == pytest.approx(np.interp(0.2, -obs["eps_zz_pct"], obs["q_kPa"]))
+        system, _ = api.load_specimen(spec)
+        dr = MonotonicTest(system, 0.052, drained=True, target_pct=0.3, samples=200, extension=True)
+        dr.run()
+        obs = dr.observe().iloc[20:]  # once the servo holds the lateral stresses
+        p0 = dr.p0 / 1e3
+        assert np.max(np.abs(obs[["sxx_kPa", "syy_kPa"]].to_numpy() / p0 - 1.0)) < 0.02
+        np.testing.assert_allclose(obs["p_kPa"], p0 + obs["q_kPa"] / 3.0, atol=0.02 * p0)
+        assert obs["q_kPa"].iloc[-1] < -20.0 and obs["eps_zz_pct"].iloc[-1] < -0.29

@@ -396,7 +396,7 @@ def monotonic(cfg: Config, specimen: str | Path, out: str | Path, force: bool = 
     from .dem import inertial_number
 
     summary.update({
-        "drained": mc.drained, "rate_pct_s": mc.rate_pct_s, "p0_kPa": test.p0 / 1e3,
+        "drained": mc.drained, "extension": mc.extension, "rate_pct_s": mc.rate_pct_s, "p0_kPa": test.p0 / 1e3,
         "e0": float(obs["void_ratio"].iloc[0]),
         "inertial_number": inertial_number(mc.rate_pct_s / 100, specimen_d50(system),
                                            system.density, test.p0),

@@ -277,19 +277,20 @@ class _DualReporter:
 @click.option("--strain", type=float, help="final axial strain, percent [1.0]")
 @click.option("--rate", type=float, help="axial strain rate, percent per second [0.0052]")
 @click.option("--drained", is_flag=True, default=None, help="lateral stresses held at p0")
+@click.option("--extension", is_flag=True, default=None, help="triaxial extension: the axial strain decreases")
 @click.option("--friction", type=float, help="test friction angle, degrees [the specimen's]")
 @click.option("-o", "--output", required=True, type=click.Path(), help="run directory")
 @run_options
-def monotonic(specimen, strain, rate, drained, friction, output, config_file, sets, effects, force,
+def monotonic(specimen, strain, rate, drained, extension, friction, output, config_file, sets, effects, force,
               fmt, quiet):
-    """Monotonic triaxial compression: undrained (constant volume) or --drained."""
+    """Monotonic triaxial compression, or --extension: undrained (constant volume) or --drained."""
     from . import api
     from .progress import Reporter
 
     base = _guard(_specimen_config, specimen)
     cfg = _guard(_config, config_file, (*sets, *_guard(_effect_sets, effects)), base=base, **{
         "monotonic.strain_pct": strain, "monotonic.rate_pct_s": rate,
-        "monotonic.drained": drained, "material.friction_deg": friction,
+        "monotonic.drained": drained, "monotonic.extension": extension, "material.friction_deg": friction,
     })
     fmt_progress = lambda stage, st: f"[monotonic] {100 * st['fraction']:5.1f} %"  # noqa: E731
     with Reporter(fmt_progress, quiet=quiet) as rep:

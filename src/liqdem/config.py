@@ -146,12 +146,14 @@ class Cyclic:
 
 @dataclass
 class Monotonic:
-    """Monotonic triaxial compression (backbone curve)."""
+    """Monotonic triaxial compression (backbone curve) or extension."""
 
     strain_pct: float = _f(1.0, "final axial strain", 0, 50, True)
     rate_pct_s: float = _f(0.0052, "axial strain rate (default: the peak rate of a 0.1 % cycle at 0.0083 Hz)",
                            0, None, True)
     drained: bool = _f(False, "lateral stresses held at the confining pressure instead of constant volume")
+    extension: bool = _f(False, "triaxial extension: the axial strain decreases (strain_pct and the strains of the "
+                                "summary are then of extension, q < 0)")
     samples: int = _f(2000, "recorded states over the test", 20, None)
     fluid_compliance_per_Pa: float = _f(0.0, "undrained with a compressible pore fluid: eps_v = C (p0 - p'); "
                                              "0: constant volume", 0, None)

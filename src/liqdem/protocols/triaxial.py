@@ -398,13 +398,15 @@ class MonotonicTest(_Test):
 
     def __init__(self, system: System, rate_pct_s: float, drained: bool = False,
                  servo_gain: float = 0.1, samples: int = 2000, target_pct: float = 1.0,
-                 fluid_compliance: float = 0.0):
+                 fluid_compliance: float = 0.0, extension: bool = False):
         steps = target_pct / rate_pct_s / system.dt
         super().__init__(system, max(1, int(steps / samples)))
-        self.rate = rate_pct_s / 100.0
+        self.extension = bool(extension)
+        self.sign = -1.0 if self.extension else 1.0  # of the axial strain, compression-positive
+        self.rate = self.sign * rate_pct_s / 100.0
         self.drained = drained
         self.gain = servo_gain
-        self.target = target_pct / 100.0
+        self.target = self.sign * target_pct / 100.0
         self.fluid_compliance = float(fluid_compliance)
 
     @classmethod
@@ -412,11 +414,12 @@ class MonotonicTest(_Test):
         """The test ``cfg.monotonic`` describes (rate, drainage, pore fluid of an undrained one)."""
         m = cfg.monotonic
         return cls(system, m.rate_pct_s, drained=m.drained, servo_gain=cfg.numerics.servo_gain,
-                   samples=m.samples, target_pct=m.strain_pct, fluid_compliance=fluid_compliance(m))
+                   samples=m.samples, target_pct=m.strain_pct, fluid_compliance=fluid_compliance(m),
+                   extension=m.extension)
 
     def controller(self) -> np.ndarray:
         if self.drained:
-            return stress_control(self.p0, max_rate=10.0 * self.rate, gain=self.gain,
+            return stress_control(self.p0, max_rate=10.0 * abs(self.rate), gain=self.gain,
                                   axes=(True, True, False), rate=(0.0, 0.0, self.rate))
         if self.fluid_compliance > 0.0:
             return fluid_control(self.fluid_compliance, self.p0, self.volume0, rate=(0.0, 0.0, self.rate))
@@ -436,13 +439,17 @@ class MonotonicTest(_Test):
                 on_chunk((self.system.steps - done0) / total)
 
     def summary(self) -> dict:
+        """Peak q, q at the amplitudes of the paper's tables and the initial tangent stiffness. In
+        extension the peak is the most negative q and q at an amplitude a is that at eps_zz = -a,
+        both with their sign, as eps_at_peak; the stiffness is dq/deps_zz, positive either way."""
         obs = self.observe()
-        eps = obs["eps_zz_pct"].to_numpy()
-        q = obs["q_kPa"].to_numpy()
-        out = {"q_peak_kPa": float(q.max()), "eps_at_peak_pct": float(eps[int(np.argmax(q))])}
+        eps = self.sign * obs["eps_zz_pct"].to_numpy()
+        q = self.sign * obs["q_kPa"].to_numpy()
+        k = int(np.argmax(q))
+        out = {"q_peak_kPa": float(self.sign * q[k]), "eps_at_peak_pct": float(self.sign * eps[k])}
         for a in TABLE_AMPLITUDES_PCT:
             if eps.max() >= a:
-                out[f"q_at_{a:g}pct_kPa"] = float(np.interp(a, eps, q))
+                out[f"q_at_{a:g}pct_kPa"] = float(self.sign * np.interp(a, eps, q))
         small = eps <= max(0.002, eps[min(5, len(eps) - 1)])
         if small.sum() >= 3:
             slope = np.polyfit(eps[small] / 100.0, q[small], 1)[0]
