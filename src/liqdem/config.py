@@ -186,7 +186,9 @@ class Config:
         return from_dict(data)
 
 
-def _check(section: str, f: dataclasses.Field, value: Any) -> Any:
+def check_value(section: str, f: dataclasses.Field, value: Any) -> Any:
+    """``value`` of the key ``f`` of a section, checked against its type and range and converted to it
+    (a ConfigError names ``section.key``, the value and what is allowed)."""
     name = f"{section}.{f.name}"
     kind = f.type if isinstance(f.type, type) else {"float": float, "int": int, "bool": bool,
                                                      "str": str}[f.type]
@@ -234,7 +236,8 @@ def _range_text(lo, hi, lo_open) -> str:
     return f"<= {hi:g}"
 
 
-def _suggest(word: str, options) -> str:
+def suggest(word: str, options) -> str:
+    """The hint " (did you mean ...?)" for the option closest to a mistyped word, or an empty string."""
     close = difflib.get_close_matches(word, list(options), n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
@@ -246,7 +249,7 @@ def from_dict(data: dict, sections: dict[str, type] | None = None) -> Config:
         raise ConfigError("configuration must be a table of sections")
     unknown = set(data) - set(sections)
     for key in sorted(unknown):
-        raise ConfigError(f"unknown section [{key}]{_suggest(key, sections)}; sections: {', '.join(sections)}")
+        raise ConfigError(f"unknown section [{key}]{suggest(key, sections)}; sections: {', '.join(sections)}")
     built = {}
     for sname, cls in sections.items():
         given = data.get(sname, {}) or {}
@@ -255,9 +258,9 @@ def from_dict(data: dict, sections: dict[str, type] | None = None) -> Config:
         fields = {f.name: f for f in dataclasses.fields(cls)}
         for key in given:
             if key not in fields:
-                raise ConfigError(f"unknown key {sname}.{key}{_suggest(key, fields)}; keys of "
+                raise ConfigError(f"unknown key {sname}.{key}{suggest(key, fields)}; keys of "
                                   f"[{sname}]: {', '.join(fields)}")
-        values = {k: _check(sname, fields[k], v) for k, v in given.items()}
+        values = {k: check_value(sname, fields[k], v) for k, v in given.items()}
         built[sname] = cls(**values)
     return Config(**built)
 

@@ -43,9 +43,9 @@ import numpy as np
 import pandas as pd
 
 from .config import ConfigError
+from .cycles import DELTA_F, cycles_of_series, liquefaction_cycle
 
 KINDS = ("wohler", "cyclic", "monotonic")
-DELTA_F = 0.1
 
 
 class MeasurementError(ConfigError):
@@ -439,61 +439,6 @@ def builtin_path(name: str = "paper") -> Path:
     """Where the package keeps a built-in data set (for reading it yourself)."""
     fname, _ = BUILTIN[name]
     return Path(str(resources.files("liqdem") / "data" / fname))
-
-
-# --- cycles of a cyclic time series ------------------------------------------------------------
-
-CYCLE_COLUMNS = ["cycle", "q_max_kPa", "q_min_kPa", "p_at_qmax_kPa", "p_end_kPa", "eps_amp_pct", "asymmetry",
-                 "secant_modulus_MPa", "q_max_ratio"]
-
-
-def split_cycles(eps: np.ndarray) -> list[np.ndarray]:
-    """Index arrays of the loading cycles of an axial strain history: split at the upward zero
-    crossings (about the middle of its range when it does not cross zero). A first piece shorter
-    than half a typical cycle joins the next one."""
-    e = np.asarray(eps, dtype=float)
-    if not (e.min() < 0.0 < e.max()):
-        e = e - 0.5 * (e.min() + e.max())
-    up = np.nonzero((e[:-1] < 0.0) & (e[1:] >= 0.0))[0] + 1
-    bounds = [0, *[int(u) for u in up if u > 0], len(e)]
-    pieces = [np.arange(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
-    if len(pieces) > 2:
-        typical = float(np.median([len(p) for p in pieces[1:-1]]))
-        if len(pieces[0]) < 0.5 * typical:
-            pieces = [np.concatenate([pieces[0], pieces[1]]), *pieces[2:]]
-    return pieces
-
-
-def cycles_of_series(ts: pd.DataFrame) -> pd.DataFrame:
-    """One row per loading cycle of a cyclic time series (columns :data:`CYCLE_COLUMNS`)."""
-    eps = ts["eps_zz_pct"].to_numpy(dtype=float)
-    q = ts["q_kPa"].to_numpy(dtype=float)
-    p = ts["p_kPa"].to_numpy(dtype=float)
-    rows = []
-    for k, idx in enumerate(split_cycles(eps), start=1):
-        qq, ee, pp = q[idx], eps[idx], p[idx]
-        kmax, kmin = int(np.argmax(qq)), int(np.argmin(qq))
-        deps = ee[kmax] - ee[kmin]
-        rows.append({
-            "cycle": k, "q_max_kPa": float(qq[kmax]), "q_min_kPa": float(qq[kmin]),
-            "p_at_qmax_kPa": float(pp[kmax]), "p_end_kPa": float(pp[-1]),
-            "eps_amp_pct": float(np.max(np.abs(ee))),
-            "asymmetry": float(-qq[kmin] / qq[kmax]) if qq[kmax] > 0 else math.nan,
-            "secant_modulus_MPa": float((qq[kmax] - qq[kmin]) / deps * 100.0 / 1e3) if deps != 0 else math.nan,
-        })
-    out = pd.DataFrame(rows, columns=CYCLE_COLUMNS[:-1])
-    q1 = out["q_max_kPa"].iloc[0]
-    out["q_max_ratio"] = out["q_max_kPa"] / q1 if q1 > 0 else math.nan
-    return out
-
-
-def liquefaction_cycle(q_max, delta_f: float = DELTA_F) -> int | None:
-    """N_U: the first cycle (1-based) whose q_max <= delta_f q_max(1); None if none (the DEM's criterion)."""
-    q = np.asarray(q_max, dtype=float)
-    if q.size == 0 or not q[0] > 0:
-        return None
-    hit = np.nonzero(q <= delta_f * q[0])[0]
-    return int(hit[0]) + 1 if hit.size else None
 
 
 # --- a set of measurements -------------------------------------------------------------------

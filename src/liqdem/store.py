@@ -35,12 +35,12 @@ CHECKPOINT_FILE = "checkpoint.npz"
 TABLE_FILES = ("particles.csv", "cycles.csv", "timeseries.csv")
 
 
-def _plain(value: Any) -> Any:
+def plain(value: Any) -> Any:
     """Make a value TOML-writable: numpy scalars and arrays to Python, None and NaN dropped."""
     if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items() if _plain(v) is not None}
+        return {str(k): plain(v) for k, v in value.items() if plain(v) is not None}
     if isinstance(value, (list, tuple, np.ndarray)):
-        return [_plain(v) for v in list(value)]
+        return [plain(v) for v in list(value)]
     if isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
@@ -157,7 +157,7 @@ class RunDir:
         return run
 
     def write(self, doc: dict) -> None:
-        write_atomic(self.run_file, tomli_w.dumps(_plain(doc)).encode())
+        write_atomic(self.run_file, tomli_w.dumps(plain(doc)).encode())
 
     def update(self, **fields) -> dict:
         doc = self.read()

@@ -77,7 +77,7 @@ def fit_theta_campaign(path, delta_f: float = DELTA_F, min_cycles: int = 2,
     runs = fit_runs(table, delta_f=delta_f, min_cycles=min_cycles)
     report = ThetaReport(table, runs, theta_statistics(runs))
     if figures is not None and runs["status"].isin(["fitted", "at bound"]).any():
-        from ..plots import degradation_figures
+        from .plots import degradation_figures
 
         report.figures = degradation_figures(table, runs, figures, delta_f=delta_f)
     return report
@@ -93,8 +93,8 @@ def regress_campaign(path, models=None, censored: str = "exclude",
     fits = reg.regress(table, models=models, censored=censored)
     report = RegressionReport(table, fits, reg.coefficient_table(fits), reg.counts(table), censored)
     if figures is not None:
-        from ..plots import predicted_observed_figure, wohler_figure
         from .data import paper_nu_statistics
+        from .plots import predicted_observed_figure, wohler_figure
 
         report.figures = wohler_figure(table, fits, figures, measurements=paper_nu_statistics())
         report.figures += predicted_observed_figure(reg.predicted_observed(table, fits), figures)
@@ -151,7 +151,7 @@ def regress_with_effects(path, effects, models=None, censored: str = "exclude", 
                     rows.append(step_row(base.model, group, step, fit.n, math.nan, math.nan, math.nan, None)
                                 | {"verdict": fit.status})
                     break
-                liq, _ = reg._usable(sub, fit.terms)
+                liq, _ = reg.usable(sub, fit.terms)
                 rms = float(np.sqrt(np.mean((np.log(liq["N_U"].to_numpy(dtype=float)) - fit.predict_ln_n_u(liq)) ** 2)))
                 added, p = "", math.nan
                 if j > 0 and prev_fit is not None:
@@ -165,7 +165,7 @@ def regress_with_effects(path, effects, models=None, censored: str = "exclude", 
     if theta_effs:
         import statsmodels.api as sm
 
-        from .compare import design_of
+        from .equations import design_of
 
         runs = fit_runs(table, delta_f=delta_f, min_cycles=min_cycles)
         ok = runs.loc[runs["status"].isin(["fitted", "at bound"]) & runs["N_U"].notna()]

@@ -38,6 +38,10 @@ are fitted to the measurements (OLS), step by step, and each step reports the rm
 AIC/BIC (statsmodels; the change from the step before). An effect pays for itself when it lowers
 BIC (the criterion that decides; AIC is shown too): a genuine effect lowers the error and BIC, a
 spurious one barely lowers the error and raises BIC by about ln(n) - LM.
+
+The observables and what the measurements give of them are in :mod:`liqdem.analysis.observables`,
+the equations and the score test in :mod:`liqdem.analysis.equations`; their public names are
+importable from here too.
 """
 
 from __future__ import annotations
@@ -48,60 +52,23 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from ..config import ConfigError
+from .equations import Equation, equations, lm_scores, ols, rms
 from .model import FatigueModel, ModelError
+from .observables import CONDITIONS, OBSERVABLES, CompareError, measured_theta, with_theta
 
 ALPHA = 0.01
-CONDITIONS = ("p0_kPa", "strain_amp_pct", "e0", "D80_mm", "CC_pct", "Cu")
 COND_TEXT = {"p0_kPa": "p0", "strain_amp_pct": "eps", "e0": "e0", "D80_mm": "D80", "CC_pct": "CC", "Cu": "Cu"}
 COND_UNIT = {"p0_kPa": " kPa", "strain_amp_pct": " %", "e0": "", "D80_mm": " mm", "CC_pct": " %", "Cu": ""}
-OBSERVABLES = {  # name -> (words, error kind, unit of the measured/model columns)
-    "N_U": ("N_U", "ln ratio", "cycles"),
-    "wohler_slope": ("Wöhler slope d ln N_U / d ln eps", "difference", ""),
-    "theta": ("theta (degradation curve shape)", "difference", ""),
-    "delta_s": ("degradation curve q_max / q_max(1)", "difference", ""),
-    "q_max_1_kPa": ("q_max of the first cycle", "ln ratio", "kPa"),
-    "asymmetry_1": ("loop asymmetry -q_min/q_max", "difference", ""),
-    "secant_1_MPa": ("secant stiffness of the first cycle", "ln ratio", "MPa"),
-    "q_backbone_kPa": ("monotonic backbone q", "ln ratio", "kPa"),
-    "q_peak_kPa": ("peak q of the backbone", "ln ratio", "kPa"),
-    "E_ini_MPa": ("initial stiffness of the backbone", "ln ratio", "MPa"),
-}
 EQUATION_OBS = {"ln_N_U": "N_U", "theta": "theta"}
 
-
-class CompareError(ConfigError):
-    """Measurements and a model that cannot be compared as asked (bad input)."""
+__all__ = [
+    "ALPHA", "CONDITIONS", "OBSERVABLES", "STEP_COLUMNS", "CompareError", "CompareReport", "DiagnoseReport",
+    "Equation", "RefitReport", "add_effects", "breakdown", "compare", "diagnose", "equations", "explain",
+    "lm_scores", "measured_theta", "verdict",
+]
 
 
 # --- observables of the measurements ---------------------------------------------------------------
-
-def measured_theta(meas, delta_f: float = 0.1) -> pd.DataFrame:
-    """theta of every measured cyclic time series (relative to its first cycle)."""
-    from .degradation import fit_theta_relative
-
-    rows = []
-    for tid, cyc in meas.cycles.items():
-        t = meas.tests.loc[meas.tests["test_id"] == tid].iloc[0]
-        row = {"test_id": tid, "theta": math.nan, "theta_se": math.nan, "n_points": 0, "status": "censored"}
-        if not t["censored"] and np.isfinite(t["N_U"]):
-            n_u = float(t["N_U"])
-            if n_u < 4:  # theta from the cycles 1 < N_c < N_U: at least two of them
-                row["status"] = "too few cycles"
-            else:
-                f = fit_theta_relative(cyc["cycle"].to_numpy(float), cyc["q_max_ratio"].to_numpy(float), n_u, delta_f)
-                row.update(theta=f.theta, theta_se=f.theta_se, n_points=f.n_points, status=f.status)
-        rows.append(row)
-    return pd.DataFrame(rows, columns=["test_id", "theta", "theta_se", "n_points", "status"])
-
-
-def _with_theta(meas, delta_f) -> pd.DataFrame:
-    tests = meas.tests.copy()
-    th = measured_theta(meas, delta_f)
-    ok = th.loc[th["status"] == "fitted"]
-    tests["theta"] = tests["test_id"].map(dict(zip(ok["test_id"], ok["theta"], strict=True))).astype(float)
-    return tests
-
 
 def _backbone_figures(bb: pd.DataFrame) -> dict:
     eps = bb["eps_zz_pct"].to_numpy(float)
@@ -170,7 +137,7 @@ def compare(model: FatigueModel, meas, figures=None) -> CompareReport:
     """The model against the measurements, observable by observable (see the module text)."""
     from .degradation import delta_s
 
-    tests = _with_theta(meas, model.delta_f)
+    tests = with_theta(meas, model.delta_f)
     res, curves, not_compared = [], [], []
     w = tests.loc[~tests["censored"] & tests["N_U"].notna()].reset_index(drop=True)
     missing = [c for c in model.wohler_columns() if c not in w or not np.all(np.isfinite(w[c].to_numpy(float)))]
@@ -246,7 +213,7 @@ def compare(model: FatigueModel, meas, figures=None) -> CompareReport:
     rep = CompareReport(model, meas, residuals, curves_t, slopes, summary, [], not_compared)
     rep.verdict = verdict(rep)
     if figures is not None:
-        from ..plots import compare_figures
+        from .plots import compare_figures
 
         rep.figures = compare_figures(rep, figures)
     return rep
@@ -397,107 +364,6 @@ def verdict(rep: CompareReport) -> list[str]:
     return [part1 + ".", "overall: " + "; ".join(bits) + tail + "."]
 
 
-# --- equations of the fatigue model (for diagnose and refits) -----------------------------------------
-
-@dataclass
-class Equation:
-    """One equation of the fatigue model, on the measurements: y = X(terms) beta."""
-
-    observable: str  # "ln_N_U" or "theta"
-    data: pd.DataFrame
-    y: np.ndarray
-    terms: list[str]  # the model's own terms
-    given: np.ndarray  # the model's prediction as it stands (NaN where it has none)
-
-    def design(self, terms, rows=None) -> np.ndarray:
-        d = self.data if rows is None else self.data.loc[rows]
-        return design_of(self.observable, d, terms)
-
-
-def design_of(observable: str, data: pd.DataFrame, terms) -> np.ndarray:
-    """The design matrix of an equation's terms (ln_N_U: the Wöhler terms; theta: const and the
-    columns of theta effects)."""
-    if observable == "ln_N_U":
-        from .regression import design
-
-        return design(data, terms)
-    from ..effects import term_column
-
-    cols = [np.ones(len(data)) if t == "const" else term_column(t, data) for t in terms]
-    return np.column_stack(cols)
-
-
-def equations(model: FatigueModel, meas) -> dict[str, Equation]:
-    """The equations the model and the measurements share."""
-    tests = _with_theta(meas, model.delta_f)
-    out = {}
-    w = tests.loc[~tests["censored"] & tests["N_U"].notna()].reset_index(drop=True)
-    if model.has_wohler and len(w):
-        need = model.wohler_columns()
-        missing = [c for c in need if c not in w or not np.all(np.isfinite(w[c].to_numpy(float)))]
-        if missing:
-            raise CompareError(f"the model {model.label} needs {', '.join(missing)}, which the measurements "
-                               f"({', '.join(meas.sources)}) do not give for every test")
-        out["ln_N_U"] = Equation("ln_N_U", w, np.log(w["N_U"].to_numpy(float)), list(model.terms),
-                                 model.predict_ln_n_u(w))
-    th = tests.loc[tests["theta"].notna()].reset_index(drop=True)
-    if len(th):
-        terms = list(model.theta_terms) if model.has_theta else ["const"]
-        given = model.predict_theta(th) if model.has_theta else np.full(len(th), np.nan)
-        out["theta"] = Equation("theta", th, th["theta"].to_numpy(float), terms, given)
-    return out
-
-
-def _ols(y, X):
-    import statsmodels.api as sm
-
-    return sm.OLS(y, X).fit()
-
-
-def _rms(r) -> float:
-    r = np.asarray(r, float)
-    return float(np.sqrt(np.mean(r**2))) if r.size else math.nan
-
-
-def lm_scores(y: np.ndarray, X: np.ndarray, candidates: dict) -> pd.DataFrame:
-    """Score (LM) test of each candidate against the residual of y on X.
-
-    The building block of :func:`diagnose`, for any sensitivity directions: ``candidates`` maps a
-    name to its directions (a column, or n x q columns for an effect of q parameters): the design
-    columns of a regression effect or, at the DEM level, finite-difference sensitivities of the
-    observables. Columns of the result: candidate, df, lm, p_value, log_p, explained (R² of the
-    auxiliary regression: the share of the restricted fit's residual sum of squares the candidate
-    explains), coef and coef_se (lists: the candidate's coefficients in the full fit), testable.
-    """
-    from scipy.stats import chi2
-
-    restricted = _ols(y, X)
-    rows = []
-    k = X.shape[1]
-    for name, Z in candidates.items():
-        Z = np.asarray(Z, float).reshape(len(y), -1)
-        q = Z.shape[1]
-        Xf = np.column_stack([X, Z])
-        row = {"candidate": name, "df": q, "lm": math.nan, "p_value": math.nan, "log_p": math.nan,
-               "explained": math.nan, "coef": [math.nan] * q, "coef_se": [math.nan] * q, "testable": False}
-        # directions spanned by the model's own parameters (a constant pressure against the intercept) cannot
-        # be told from a re-adjustment of those: not testable
-        Zp = Z - X @ np.linalg.lstsq(X, Z, rcond=None)[0]
-        scale = np.maximum(np.linalg.norm(Z - Z.mean(axis=0), axis=0), np.linalg.norm(Z, axis=0))
-        tiny = np.linalg.norm(Zp, axis=0) <= 1e-8 * np.maximum(scale, 1e-300)
-        if len(y) <= k + q or tiny.any() or np.linalg.matrix_rank(Xf) < k + q:
-            rows.append(row)
-            continue
-        full = _ols(y, Xf)
-        lm, p, df = full.compare_lm_test(restricted)
-        row.update(lm=float(lm), p_value=float(p), log_p=float(chi2.logsf(lm, df)),
-                   explained=float(1.0 - full.ssr / restricted.ssr) if restricted.ssr > 0 else math.nan,
-                   coef=[float(v) for v in full.params[k:]], coef_se=[float(v) for v in full.bse[k:]], testable=True)
-        rows.append(row)
-    return pd.DataFrame(rows, columns=["candidate", "df", "lm", "p_value", "log_p", "explained", "coef", "coef_se",
-                                       "testable"])
-
-
 @dataclass
 class DiagnoseReport:
     model: FatigueModel
@@ -539,11 +405,11 @@ def diagnose(model: FatigueModel, meas, alpha: float = ALPHA) -> DiagnoseReport:
         X = eq.design(eq.terms)
         given = eq.given[np.isfinite(eq.given)]
         row = {"observable": obs, "n": len(eq.y), "own": _own_params(model, eq),
-               "rms_given": _rms((eq.y - eq.given)[np.isfinite(eq.given)]) if given.size else math.nan,
+               "rms_given": rms((eq.y - eq.given)[np.isfinite(eq.given)]) if given.size else math.nan,
                "rms_readjusted": math.nan, "sigma": math.nan}
         if len(eq.y) > X.shape[1] and np.linalg.matrix_rank(X) == X.shape[1]:
-            base = _ols(eq.y, X)
-            row.update(rms_readjusted=_rms(base.resid), sigma=float(np.sqrt(base.scale)))
+            base = ols(eq.y, X)
+            row.update(rms_readjusted=rms(base.resid), sigma=float(np.sqrt(base.scale)))
         base_rows.append(row)
     for eff in fx.at_level("regression"):
         terms = model.missing_terms(eff)
@@ -701,7 +567,7 @@ def add_effects(model: FatigueModel, meas, effects) -> RefitReport:
 
         blank = dict.fromkeys(STEP_COLUMNS, math.nan) | {"added": "", "verdict": "", "observable": obs, "n": n}
         if np.isfinite(given).all():
-            steps.append(blank | {"step": "model as given", "params": "", "rms": _rms(y - given)})
+            steps.append(blank | {"step": "model as given", "params": "", "rms": rms(y - given)})
         terms = list(eq.terms)
         prev = None
         for add in [None, *mine]:
@@ -713,9 +579,9 @@ def add_effects(model: FatigueModel, meas, effects) -> RefitReport:
                     f"the model's own terms ({', '.join(terms)})"
                 raise CompareError(f"{what} cannot be fitted to these {n} tests (too few, or a column that does not "
                                    f"vary apart from the others)")
-            res = _ols(y, X)
+            res = ols(y, X)
             row = blank | {"step": "re-adjusted" if add is None else f"+ {add.name}",
-                           "params": ", ".join(letter(t) for t in terms), "rms": _rms(res.resid),
+                           "params": ", ".join(letter(t) for t in terms), "rms": rms(res.resid),
                            "sigma": float(np.sqrt(res.scale)), "AIC": float(res.aic), "BIC": float(res.bic)}
             if add is not None:
                 j = [terms.index(t) for t in new]

@@ -51,7 +51,8 @@ class DataError(ConfigError):
 
 # --- one run ---------------------------------------------------------------------------------
 
-def _read_toml(path: Path) -> dict:
+def read_toml(path: Path) -> dict:
+    """A TOML file (a run's ``run.toml``); DataError when it is missing or not TOML."""
     try:
         with Path(path).open("rb") as fh:
             return tomllib.load(fh)
@@ -64,7 +65,7 @@ def _read_toml(path: Path) -> dict:
 def read_run(run_dir: str | Path) -> dict:
     """The ``run.toml`` of a cyclic run directory (DataError if it is not one)."""
     run_dir = Path(run_dir)
-    doc = _read_toml(run_dir / "run.toml")
+    doc = read_toml(run_dir / "run.toml")
     if doc.get("kind") != "cyclic":
         raise DataError(f"{run_dir / 'run.toml'}: kind = {doc.get('kind')!r}; expected a cyclic run "
                         f"(kind = \"cyclic\")")

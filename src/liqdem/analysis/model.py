@@ -448,9 +448,9 @@ def load_model(spec, model: str | None = None, group: str | None = None, measure
 
 
 def _run_model(p: Path, delta_f: float) -> FatigueModel:
-    from .data import _read_toml, load_campaign
+    from .data import load_campaign, read_toml
 
-    doc = _read_toml(p / "run.toml")
+    doc = read_toml(p / "run.toml")
     kind = doc.get("kind")
     if kind == "monotonic":
         if doc.get("status") != "complete" or not (p / "timeseries.csv").exists():

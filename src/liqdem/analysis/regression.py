@@ -174,7 +174,7 @@ def needed_columns(terms) -> list[str]:
     return out
 
 
-def _usable(table: pd.DataFrame, terms) -> tuple[pd.DataFrame, pd.DataFrame]:
+def usable(table: pd.DataFrame, terms) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(liquefied, censored) complete runs with finite regressors."""
     t = table.loc[table["status"] == "complete"]
     need = [c for c in needed_columns(terms) if c not in ("strain_amp_pct", "p0_kPa")]
@@ -212,7 +212,7 @@ def fit_wohler(table: pd.DataFrame, model: str, pressure_term: bool = False, cen
             raise ValueError(f"effect {e.name} does not enter the Wöhler regression "
                              f"(it acts on {e.observable or e.level})")
     terms = model_terms(model, pressure_term, [t for e in effs for t in e.terms])
-    liq, cens = _usable(table, terms)
+    liq, cens = usable(table, terms)
     method = "OLS" if censored == "exclude" else "Tobit"
     use_cens = censored == "tobit" and len(cens) > 0
     data = pd.concat([liq, cens]) if use_cens else liq
@@ -323,7 +323,7 @@ def predicted_observed(table: pd.DataFrame, fits: list[WohlerFit]) -> pd.DataFra
         if f.p0_kPa is None and not f.pressure_term:
             continue
         sub = table if f.p0_kPa is None else table.loc[np.isclose(table["p0_kPa"].to_numpy(dtype=float), f.p0_kPa)]
-        liq, _ = _usable(sub, f.terms)
+        liq, _ = usable(sub, f.terms)
         if liq.empty:
             continue
         pred = f.predict_ln_n_u(liq)

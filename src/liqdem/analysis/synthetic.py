@@ -122,7 +122,7 @@ def make_campaign(path: str | Path, theta: float | Mapping | Callable = 0.8,
     its share of the scatter. Same seed, same campaign.
     """
     from ..config import Config
-    from ..store import _plain
+    from ..store import plain
     from .data import summarize_run, write_summary
 
     path = Path(path)
@@ -210,7 +210,7 @@ def make_campaign(path: str | Path, theta: float | Mapping | Callable = 0.8,
                 "warnings": [],
             }
             _write(run_dir / "cycles.csv", cycles.to_csv(index=False, float_format="%.10g"))
-            _write(run_dir / "run.toml", tomli_w.dumps(_plain(doc)))
+            _write(run_dir / "run.toml", tomli_w.dumps(plain(doc)))
             rows.append(summarize_run(run_dir))
             truth.append(w)
     write_summary(path / "summary.csv", rows)
@@ -227,7 +227,7 @@ def make_campaign(path: str | Path, theta: float | Mapping | Callable = 0.8,
                        for p in sorted({c[0] for c in conditions})},
         },
     }
-    _write(path / "campaign.toml", tomli_w.dumps(_plain(camp)))
+    _write(path / "campaign.toml", tomli_w.dumps(plain(camp)))
     return path
 
 
@@ -300,7 +300,7 @@ def make_measurements(out: str | Path, model, effects=(), noise_sd: float = 0.15
     model, the effects, the seed and the settings). Same seed, same files. Returns the synth.toml content.
     """
     from ..config import ConfigError
-    from ..store import _plain, write_atomic
+    from ..store import plain, write_atomic
 
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -390,5 +390,5 @@ def make_measurements(out: str | Path, model, effects=(), noise_sd: float = 0.15
         write_atomic(out / "cyclic.csv", pd.concat(series, ignore_index=True).to_csv(index=False,
                                                                                       float_format="%.6g").encode())
     write_atomic(out / "truth.csv", truth.to_csv(index=False, float_format="%.8g").encode())
-    write_atomic(out / "synth.toml", tomli_w.dumps(_plain(doc)).encode())
+    write_atomic(out / "synth.toml", tomli_w.dumps(plain(doc)).encode())
     return doc

@@ -30,6 +30,7 @@ from collections.abc import Callable
 import numpy as np
 import pandas as pd
 
+from ..cycles import liquefaction_cycle
 from ..dem import (
     SAMPLE_FIELDS,
     System,
@@ -95,15 +96,6 @@ def state_row(system: System, m: dict) -> np.ndarray:
     row[COL["Hxz"]] = system.H[0, 2]
     row[COL["rate_xz"]] = system.L[0, 2]
     return row
-
-
-def liquefaction_cycle(q_max, delta_f: float = 0.1) -> int | None:
-    """N_U: the first cycle (1-based) whose q_max <= delta_f * q_max of the first; None if none."""
-    q = np.asarray(q_max, dtype=float)
-    if q.size == 0 or not q[0] > 0:
-        return None
-    hit = np.nonzero(q <= delta_f * q[0])[0]
-    return int(hit[0]) + 1 if hit.size else None
 
 
 def cycle_row(obs: pd.DataFrame, p0_kPa: float) -> dict:

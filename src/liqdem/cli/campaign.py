@@ -12,23 +12,8 @@ from pathlib import Path
 
 import click
 
-from .config import ConfigError
-
-# liqdem.cli imports this module at its end (and is __main__ under `python -m liqdem.cli`):
-# what this module needs of it is imported when a command runs
-FORMATS = click.Choice(["table", "csv", "json"])
-
-
-def emit(rows, fmt, title=None):
-    from .cli import emit as _emit
-
-    _emit(rows, fmt, title=title)
-
-
-def _errors():
-    from .cli import BadInput, RunFailed
-
-    return BadInput, RunFailed
+from ..config import ConfigError
+from .common import FORMATS, BadInput, RunFailed, emit
 
 
 class _DefaultGroup(click.Group):
@@ -48,13 +33,14 @@ def _clean(rows: list[dict]) -> list[dict]:
     return out
 
 
-def _bad(fn, *args, **kwargs):
-    from .psd import GradingError
+def _checked(fn, *args, **kwargs):
+    """Run a library call, mapping bad input (a bad campaign, grading or folder) to exit 2."""
+    from ..psd import GradingError
 
     try:
         return fn(*args, **kwargs)
     except (ConfigError, GradingError) as exc:
-        raise _errors()[0](str(exc)) from None
+        raise BadInput(str(exc)) from None
 
 
 def _minutes(seconds) -> str:
@@ -142,7 +128,7 @@ class CampaignDisplay:
 
 def _targets(config_or_folder: str, output: str | None):
     """(campaign file, output folder) pairs of CONFIG_OR_FOLDER."""
-    from . import campaign as C
+    from .. import campaign as C
 
     p = Path(config_or_folder)
     files = C.campaign_files(p)
@@ -186,15 +172,14 @@ def run(config_or_folder, output, workers, scheduler, retry_failed, dry_run, fmt
     Prints N_U statistics per condition on stdout; every run is in DIR/runs/<run_id>, one row per
     run in DIR/summary.csv. Exit 1 if a run failed (the others still run).
     """
-    from . import campaign as C
+    from .. import campaign as C
 
-    BadInput, RunFailed = _errors()
     if workers and scheduler:
         raise BadInput("--workers and --scheduler: the cluster's workers run the campaign; give one of them")
-    targets = _bad(_targets, config_or_folder, output)
-    camps = [(_bad(C.load_campaign_file, f), out) for f, out in targets]
+    targets = _checked(_targets, config_or_folder, output)
+    camps = [(_checked(C.load_campaign_file, f), out) for f, out in targets]
     for camp, out in camps:
-        _bad(C.check_folder, camp, out)
+        _checked(C.check_folder, camp, out)
     if dry_run:
         rows = []
         for camp, out in camps:
@@ -215,8 +200,8 @@ def run(config_or_folder, output, workers, scheduler, retry_failed, dry_run, fmt
                 display.message(f"warning: {camp.name}: inertial number up to {inertial:.2e} (fastest amplitude, "
                                 f"lowest pressure), above the quasi-static limit {limit:g}; lower frequency_Hz")
             try:
-                res = _bad(C.run_campaign, camp, out, workers=workers, scheduler=scheduler,
-                           retry_failed=retry_failed, progress=display)
+                res = _checked(C.run_campaign, camp, out, workers=workers, scheduler=scheduler,
+                               retry_failed=retry_failed, progress=display)
             except KeyboardInterrupt:
                 raise RunFailed(f"interrupted; rerun `liqdem montecarlo {out}` to continue") from None
             except C.CampaignAborted as exc:
@@ -246,9 +231,9 @@ SUMMARY_BRIEF = ("run_id", "status", "p0_kPa", "strain_amp_pct", "e0", "D50_mm",
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
 def summary(folder, fmt):
     """Rebuild FOLDER/summary.csv from the run directories and print it (table: main columns)."""
-    from . import campaign as C
+    from .. import campaign as C
 
-    table = _bad(C.rebuild_summary, folder)
+    table = _checked(C.rebuild_summary, folder)
     rows = _clean(table.astype(object).where(table.notna(), None).to_dict("records"))
     if fmt == "table":
         rows = [{k: r.get(k) for k in SUMMARY_BRIEF} for r in rows]
@@ -267,10 +252,10 @@ def report(folder, fig_dir, no_figures, which, fmt):
     next to the paper's DEM and the experiments) and Figures 3-6 for the campaign in FOLDER."""
     from rich.console import Console
 
-    from . import campaign as C
+    from .. import campaign as C
 
-    grading = _clean(_bad(C.grading_statistics, folder).to_dict("records"))
-    nu = _clean(_bad(C.nu_statistics, folder).to_dict("records"))
+    grading = _clean(_checked(C.grading_statistics, folder).to_dict("records"))
+    nu = _clean(_checked(C.nu_statistics, folder).to_dict("records"))
     if fmt == "json":
         import json
 
@@ -288,7 +273,7 @@ def report(folder, fig_dir, no_figures, which, fmt):
             emit(_short(nu, NU_VIEW), fmt, title="Tables 3-4: N_U of the liquefied runs; the paper's DEM; experiment")
     if not no_figures:
         err = Console(stderr=True)
-        for path in _bad(C.report_figures, folder, fig_dir):
+        for path in _checked(C.report_figures, folder, fig_dir):
             err.print(f"wrote {path}", highlight=False)
 
 

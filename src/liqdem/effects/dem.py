@@ -1,4 +1,4 @@
-"""The DEM-level effects of the registry (:mod:`liqdem.effects`): grain-scale physics the
+"""The DEM-level effects of the registry (:mod:`liqdem.effects.registry`): grain-scale physics the
 paper's model lacks or may switch off, each a set of configuration keys.
 
 Each effect maps its parameters to configuration overrides (``config_overrides(**values) ->
@@ -15,13 +15,14 @@ Which level each acts on, in the configuration: ``material.*`` (the contact law:
 preparation), ``sample.*`` (preparation only: a new specimen) and ``cyclic.*``/``monotonic.*``
 (the undrained tests).
 
-Importing this module registers the effects (once).
+Importing this module registers the effects (once; :mod:`liqdem.effects` imports it, after the
+regression-level ones).
 """
 
 from __future__ import annotations
 
-from .config import Config
-from .effects import REGISTRY, Effect, Parameter, register
+from ..config import Config
+from .registry import REGISTRY, Effect, Parameter, get, register
 
 
 def _rolling(eta_r: float) -> dict:
@@ -186,8 +187,6 @@ def values_in(name: str, cfg: Config) -> dict:
         "twisting-limit": lambda: {"eta_tw": m.twisting_limit},
         "restitution": lambda: {"restitution": m.restitution},
     }
-    from .effects import get
-
     eff = get(name)
     if eff.name not in table:
         raise KeyError(f"{name}: not a DEM-level effect of this module")

@@ -16,11 +16,13 @@ verdicts to stderr; bad input: one ``error:`` line, exit 2, nothing written.
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 import click
 
-from .cli_analysis import FORMATS, _bad, _emit, _guard, _note, _records
+from ..config import from_dict
+from .common import FORMATS, bad_input, emit_compact, executor_of, executor_options, guard, note, records
 
 SETTING_OPTIONS = (  # option, Settings field, type, help
     ("--particles", "particles", int, "particles per specimen"),
@@ -34,7 +36,7 @@ SETTING_OPTIONS = (  # option, Settings field, type, help
 
 
 def _settings_options(fn):
-    from .calibration import Settings
+    from ..calibration import Settings
 
     d = Settings()
     for opt, name, typ, text in reversed(SETTING_OPTIONS):
@@ -42,35 +44,16 @@ def _settings_options(fn):
     return fn
 
 
-def executor_options(fn):
-    """--workers and --scheduler: where the DEM runs of an evaluation go (all at once)."""
-    fn = click.option("--scheduler", metavar="ADDRESS",
-                      help="run the DEM runs on a Dask distributed cluster (tcp://host:8786); the folders must be "
-                           "on a file system its workers share")(fn)
-    return click.option("--workers", type=click.IntRange(min=1),
-                        help="DEM runs at once, in local worker processes [all cores]; the results are the same "
-                             "on any number")(fn)
-
-
-def executor_of(workers: int | None, scheduler: str | None):
-    """The executor of --workers / --scheduler (exit 2 when it cannot be had)."""
-    from .executor import make_executor
-
-    if workers and scheduler:
-        raise _bad("--workers and --scheduler: the cluster's workers run the DEM runs; give one of them")
-    return _guard(make_executor, workers, scheduler)
-
-
 def _settings(given: dict, start: dict | None = None):
-    from .calibration import Settings
+    from ..calibration import Settings
 
     vals = dict(start or {})
     vals.update({k: v for k, v in given.items() if v is not None})
-    return _guard(Settings(**vals).check)
+    return guard(Settings(**vals).check)
 
 
 def _sigma(items) -> dict:
-    from .calibration import SIGMA
+    from ..calibration import SIGMA
 
     out = {}
     for item in items:
@@ -78,30 +61,30 @@ def _sigma(items) -> dict:
             k, eq, v = part.partition("=")
             k = k.strip()
             if not eq or k not in SIGMA:
-                raise _bad(f"--sigma {part}: expected OBSERVABLE=VALUE with OBSERVABLE one of {', '.join(SIGMA)}")
+                raise bad_input(f"--sigma {part}: expected OBSERVABLE=VALUE with OBSERVABLE one of {', '.join(SIGMA)}")
             try:
                 val = float(v)
             except ValueError:
-                raise _bad(f"--sigma {part}: {v!r} is not a number") from None
+                raise bad_input(f"--sigma {part}: {v!r} is not a number") from None
             if not val > 0:
-                raise _bad(f"--sigma {part}: must be > 0")
+                raise bad_input(f"--sigma {part}: must be > 0")
             out[k] = val
     return out
 
 
 def _measurements(measurements, kind, columns, units):
-    from . import measurements as M
+    from .. import measurements as M
 
     if not measurements:
-        raise _bad("MEASUREMENTS: give at least one measurement file")
-    return _guard(M.load, list(measurements), kind=kind, columns=list(columns), units=list(units))
+        raise bad_input("MEASUREMENTS: give at least one measurement file")
+    return guard(M.load, list(measurements), kind=kind, columns=list(columns), units=list(units))
 
 
 def is_calibration(spec) -> bool:
     p = Path(str(spec))
     if not (p.is_dir() and (p / "run.toml").exists()):
         return False
-    from .store import RunDir
+    from ..store import RunDir
 
     try:
         return RunDir(p).read().get("kind") == "calibrate"
@@ -111,12 +94,12 @@ def is_calibration(spec) -> bool:
 
 def _open_calibration(path):
     """(base config dict, values, settings, fitted knobs, sigma, doc) of a complete calibration folder."""
-    from .store import RunDir
+    from ..store import RunDir
 
     doc = RunDir(path).read()
     if doc.get("status") != "complete":
-        raise _bad(f"MODEL {path}: a calibration that is {doc.get('status')}, not complete (re-run its command to "
-                   f"finish it)")
+        raise bad_input(f"MODEL {path}: a calibration that is {doc.get('status')}, not complete (re-run its command to "
+                        f"finish it)")
     cal = doc["calibration"]
     return cal["base"], {k: float(v) for k, v in cal["values"].items()}, cal["settings"], cal["fitted"], \
         cal.get("sigma", {}), doc
@@ -124,12 +107,12 @@ def _open_calibration(path):
 
 def _run(fn, *args, **kwargs):
     """A call that runs the DEM: bad input exits 2, a DEM run that failed (diverged, no specimen) exits 1."""
-    from .calibration import RunFailed
-    from .cli import RunFailed as Failed
-    from .executor import is_broken
+    from ..calibration import RunFailed
+    from ..executor import is_broken
+    from .common import RunFailed as Failed
 
     try:
-        return _guard(fn, *args, **kwargs)
+        return guard(fn, *args, **kwargs)
     except RunFailed as exc:
         raise Failed(str(exc)) from None
     except Exception as exc:
@@ -183,80 +166,79 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
     an added effect's parameter with them. Prints the error, AIC and BIC before and after each step
     and the cost. Re-running the command resumes: runs done are read back.
     """
-    from . import calibration as K
-    from .config import load, parse_set
-    from .effects import parse_spec
-    from .store import _plain, write_atomic, write_csv
+    from .. import calibration as K
+    from ..config import load, parse_set
+    from ..effects import parse_spec, values_in
+    from ..store import plain, write_atomic, write_csv
 
     if rounds < 1:
-        raise _bad(f"--rounds {rounds}: must be >= 1")
+        raise bad_input(f"--rounds {rounds}: must be >= 1")
     if knobs and rounds != 1:
-        raise _bad(f"--rounds {rounds}: repeats the paper's steps; --knobs fits its knobs in one step")
+        raise bad_input(f"--rounds {rounds}: repeats the paper's steps; --knobs fits its knobs in one step")
     if max_evals < 1:
-        raise _bad(f"--max-evals {max_evals}: must be >= 1")
+        raise bad_input(f"--max-evals {max_evals}: must be >= 1")
     meas = _measurements(measurements, kind, columns, units)
     sig = _sigma(sigma)
     start_doc = None
     if start:
         if not is_calibration(start):
-            raise _bad(f"--start {start}: not a calibration folder")
+            raise bad_input(f"--start {start}: not a calibration folder")
         if config_path or sets:
-            raise _bad("--start takes the model of the calibration folder; --config and --set cannot be given with it")
+            raise bad_input("--start takes the model of the calibration folder; --config and --set cannot be given "
+                            "with it")
         base, values0, set0, fitted0, sig0, start_doc = _open_calibration(start)
-        cfg = _guard(K.from_dict, K.apply(base, values0))
+        cfg = guard(from_dict, K.apply(base, values0))
         sets_done = _settings(settings, set0)
         sig = sig0 | sig
     else:
-        cfg = _guard(load, config_path, _guard(parse_set, sets))
+        cfg = guard(load, config_path, guard(parse_set, sets))
         base = cfg.to_dict()
         sets_done = _settings(settings)
         values0 = {}
-    from . import dem_effects  # noqa: F401
-
     added, starts = [], {}
     for spec in with_effects:
-        eff, vals = _guard(parse_spec, spec, "--with", False)
+        eff, vals = guard(parse_spec, spec, "--with", False)
         if eff.level != "dem":
-            raise _bad(f"--with {spec}: {eff.name} is a {eff.level}-level effect; calibrate adds DEM-level effects "
-                       f"(liqdem effects --level dem)")
-        kn = _guard(K.knob, eff.name)
+            raise bad_input(f"--with {spec}: {eff.name} is a {eff.level}-level effect; calibrate adds DEM-level "
+                            f"effects (liqdem effects --level dem)")
+        kn = guard(K.knob, eff.name)
         given = ":" in spec
-        if not given and not eff.is_absent(dem_effects.values_in(eff.name, cfg)):
-            raise _bad(f"--with {eff.name}: the model has it already (fit it with --knobs {kn.name})")
+        if not given and not eff.is_absent(values_in(eff.name, cfg)):
+            raise bad_input(f"--with {eff.name}: the model has it already (fit it with --knobs {kn.name})")
         if kn.name in added:
-            raise _bad(f"--with {spec}: {eff.name} is given twice")
+            raise bad_input(f"--with {spec}: {eff.name} is given twice")
         added.append(kn.name)
         if given:
             starts[kn.name] = vals[kn.param]
     if knobs:
         # canonical names (EFFECT -> EFFECT.PARAM), each once
-        names = list(dict.fromkeys(_guard(K.knob, k.strip()).name for k in knobs.split(",") if k.strip()))
+        names = list(dict.fromkeys(guard(K.knob, k.strip()).name for k in knobs.split(",") if k.strip()))
         if not names:
-            raise _bad(f"--knobs {knobs!r}: name at least one knob (E, friction, eta_r, EFFECT.PARAM)")
+            raise bad_input(f"--knobs {knobs!r}: name at least one knob (E, friction, eta_r, EFFECT.PARAM)")
         names += [n for n in added if n not in names]
         steps = [K.Step(f"{', '.join(names)} to everything", names, list(K.SIGMA))]
         step_notes = []
     else:
         steps, step_notes = None, []
-    plan, plan_notes = _guard(K.plan_of, meas, sets_done, cfg.sample.pressure_kPa)
-    measured = _guard(K.measured_observables, meas, plan, cfg.cyclic.delta_f)
+    plan, plan_notes = guard(K.plan_of, meas, sets_done, cfg.sample.pressure_kPa)
+    measured = guard(K.measured_observables, meas, plan, cfg.cyclic.delta_f)
     available = set(measured["observable"])
     if steps is None:
         steps, step_notes = K.paper_steps(available, added, rounds)
     else:
         steps[0].observables = [o for o in steps[0].observables if o in available]
     if not steps:
-        raise _bad("nothing to calibrate: " + "; ".join(step_notes))
+        raise bad_input("nothing to calibrate: " + "; ".join(step_notes))
     all_knobs = list(dict.fromkeys(n for s in steps for n in s.knobs))
-    values = _guard(K.values_of, cfg, [K.knob(n) for n in all_knobs])
+    values = guard(K.values_of, cfg, [K.knob(n) for n in all_knobs])
     values.update({n: v for n, v in values0.items()})
     values.update(starts)
     # what decides the calibration: a re-run resumes only with the same (the model and the measured
     # observables by hash, so that an edited file or another --set, --kind, --columns is caught)
     inputs = {"measurements": [str(m) for m in measurements], "steps": [s.name for s in steps],
-              "start": str(start) if start else "", "values0": values, "settings": K.asdict(sets_done),
-              "sigma": sig, "max_evals": max_evals, "model_hash": K._hash(base),
-              "measured_hash": K._hash(measured.to_dict("list"))}
+              "start": str(start) if start else "", "values0": values, "settings": asdict(sets_done),
+              "sigma": sig, "max_evals": max_evals, "model_hash": K.short_hash(base),
+              "measured_hash": K.short_hash(measured.to_dict("list"))}
     executor = executor_of(workers, scheduler)  # before anything is written: a bad --scheduler writes nothing
     try:
         run, ev = _open_run(output, force, inputs, base, plan_notes + step_notes + meas.notes, K, sets_done, plan,
@@ -290,52 +272,51 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
     before = K.criteria(cal.start["weighted"], 0)  # every observable, not only a step's
     after = K.criteria(cal.residuals["weighted"], len(fitted))
     final_cfg = K.apply(base, cal.values)
-    write_atomic(Path(output) / "calibrated.toml", __import__("tomli_w").dumps(_plain(final_cfg)).encode())
+    write_atomic(Path(output) / "calibrated.toml", __import__("tomli_w").dumps(plain(final_cfg)).encode())
     write_csv(Path(output) / "steps.csv", cal.steps)
     write_csv(Path(output) / "residuals.csv", cal.residuals)
     cost = ev.cost()
     by_obs = K.summary_by_observable(cal.residuals)
     run.finish({"n": after["n"], "rms_before": before["rms"], "rms_after": after["rms"], "BIC_before": before["BIC"],
                 "BIC_after": after["BIC"], "AIC_before": before["AIC"], "AIC_after": after["AIC"], **cost},
-               calibration={"base": base, "values": cal.values, "settings": K.asdict(sets_done), "fitted": fitted,
-                            "sigma": cal.sigma, "plan": [K.asdict(t) for t in plan]},
-               by_observable=_records(by_obs))
+               calibration={"base": base, "values": cal.values, "settings": asdict(sets_done), "fitted": fitted,
+                            "sigma": cal.sigma, "plan": [asdict(t) for t in plan]},
+               by_observable=records(by_obs))
     _echo(f"weighted rms {before['rms']:.3g} -> {after['rms']:.3g} over all {after['n']} observables; AIC "
           f"{before['AIC']:.1f} -> {after['AIC']:.1f}; BIC {before['BIC']:.1f} -> {after['BIC']:.1f} "
           f"({len(fitted)} knobs: {', '.join(fitted)})")
     _echo(_cost_line(cost))
     _echo(f"calibrated model: {Path(output) / 'calibrated.toml'} (liqdem cyclic --config ...); compare or diagnose "
           f"with MODEL {output}")
-    rows = _records(cal.steps[["step", "n", "rms_before", "rms_after", "AIC_after", "BIC_before", "BIC_after",
-                               "evaluations", "values"]])
-    _emit(rows, fmt, "calibration steps (weighted residuals)")
+    rows = records(cal.steps[["step", "n", "rms_before", "rms_after", "AIC_after", "BIC_before", "BIC_after",
+                              "evaluations", "values"]])
+    emit_compact(rows, fmt, "calibration steps (weighted residuals)")
 
 
 
 def _open_run(output, force, inputs, base, notes, K, sets_done, plan, quiet, cfg, executor):
     """The calibration folder (a new one, or an interrupted one of the same inputs resumed) and its
     evaluator."""
-    from .store import RunDir, _plain
+    from ..store import RunDir, plain
 
     run = RunDir(output)
     if run.exists() and not force:
         doc = run.read()
         if doc.get("kind") != "calibrate":
-            raise _bad(f"-o {output}: holds a {doc.get('kind')} run; choose another folder or pass --force")
+            raise bad_input(f"-o {output}: holds a {doc.get('kind')} run; choose another folder or pass --force")
         if doc.get("status") == "complete":
-            raise _bad(f"-o {output}: holds a complete calibration; choose another folder or pass --force")
-        if json.dumps(_plain(doc.get("inputs", {})), sort_keys=True) != json.dumps(_plain(inputs), sort_keys=True):
-            raise _bad(f"-o {output}: holds an interrupted calibration of other inputs; pass --force to replace it")
+            raise bad_input(f"-o {output}: holds a complete calibration; choose another folder or pass --force")
+        if json.dumps(plain(doc.get("inputs", {})), sort_keys=True) != json.dumps(plain(inputs), sort_keys=True):
+            raise bad_input(f"-o {output}: holds an interrupted calibration of other inputs; pass --force to replace "
+                            "it")
         run.update(status="running")
         _echo(f"resuming the calibration in {output}: DEM runs done before are read back")
     else:
-        from .config import from_dict
-
-        run = _guard(RunDir.create, output, "calibrate", from_dict(base), force=force, extra={"inputs": inputs})
+        run = guard(RunDir.create, output, "calibrate", from_dict(base), force=force, extra={"inputs": inputs})
         for stale in ("calibrated.toml", "steps.csv", "residuals.csv", "evaluations.csv"):  # of a replaced one
             (Path(output) / stale).unlink(missing_ok=True)
     for n in notes:
-        _note(n)
+        note(n)
     ev = K.Evaluator(output, base, sets_done, plan, message=None if quiet else (lambda s: _echo(f"  run {s}")),
                      delta_f=cfg.cyclic.delta_f, executor=executor)
     return run, ev
@@ -343,16 +324,16 @@ def _open_run(output, force, inputs, base, notes, K, sets_done, plan, quiet, cfg
 def _at_measurements(model_spec, measurements, kind, columns, units, executor=None):
     """A calibration folder set up to run at other measurements: (values, fitted knobs, sigma, model config,
     measurements, plan, measured observables, evaluator appending to the folder's record)."""
-    from . import calibration as K
+    from .. import calibration as K
 
     base, values, set0, fitted, sig, _ = _open_calibration(model_spec)
     meas = _measurements(measurements, kind, columns, units)
     settings = _settings({}, set0)
-    cfg = K.from_dict(K.apply(base, values))
-    plan, notes = _guard(K.plan_of, meas, settings, cfg.sample.pressure_kPa)
+    cfg = from_dict(K.apply(base, values))
+    plan, notes = guard(K.plan_of, meas, settings, cfg.sample.pressure_kPa)
     for n in (*notes, *meas.notes):
-        _note(n)
-    measured = _guard(K.measured_observables, meas, plan, cfg.cyclic.delta_f)
+        note(n)
+    measured = guard(K.measured_observables, meas, plan, cfg.cyclic.delta_f)
     ev = K.Evaluator(model_spec, base, settings, plan, message=lambda s: _echo(f"  run {s}"),
                      delta_f=cfg.cyclic.delta_f, append=True, executor=executor)
     return values, fitted, sig, cfg, meas, plan, measured, ev
@@ -361,7 +342,7 @@ def _at_measurements(model_spec, measurements, kind, columns, units, executor=No
 def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, figures=None, workers=None,
                 scheduler=None) -> None:
     """``liqdem compare CALIBRATION MEASUREMENTS``: the DEM model run at the measured tests."""
-    from . import calibration as K
+    from .. import calibration as K
 
     executor = executor_of(workers, scheduler)
     try:
@@ -381,11 +362,11 @@ def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, f
         _echo("weighted rms by pressure: " + ", ".join(f"{p:g} kPa {v:.3g}" for p, v in by_p.items()))
     cens = res.loc[(res["observable"] == "N_U") & res["censored"].fillna(False).astype(bool)]
     if len(cens):
-        _note(f"{len(cens)} DEM tests had not liquefied when their cycles were over ({', '.join(cens['test_id'])}): "
-              f"their N_U is a lower bound (raise --max-cycles or --cycles-factor of the calibration)")
+        note(f"{len(cens)} DEM tests had not liquefied when their cycles were over ({', '.join(cens['test_id'])}): "
+             f"their N_U is a lower bound (raise --max-cycles or --cycles-factor of the calibration)")
     _echo(_cost_line(ev.cost()))
     if figures is not None:
-        from .plots import dem_compare_figure
+        from ..analysis.plots import dem_compare_figure
 
         paths = dem_compare_figure(res, figures, title=f"DEM calibration {Path(model_spec).name} against "
                                                        f"{', '.join(meas.sources)}")
@@ -394,22 +375,22 @@ def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, f
     if per_test:
         cols = ["test_id", "observable", "x", "p0_kPa", "strain_amp_pct", "measured", "model", "censored", "error",
                 "weighted"]
-        _emit(_records(res[cols]), fmt, "DEM model against the measurements, per test")
+        emit_compact(records(res[cols]), fmt, "DEM model against the measurements, per test")
     else:
-        _emit(_records(by), fmt, "DEM model against the measurements, by observable")
+        emit_compact(records(by), fmt, "DEM model against the measurements, by observable")
 
 
 def dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidates, dose, fmt, workers=None,
                  scheduler=None) -> None:
     """``liqdem diagnose CALIBRATION MEASUREMENTS``: finite-difference sensitivities of real runs."""
-    from . import calibration as K
+    from .. import calibration as K
 
     executor = executor_of(workers, scheduler)
     try:
         values, own, sig, cfg, meas, plan, measured, ev = _at_measurements(model_spec, measurements, kind, columns,
                                                                            units, executor)
         names = [c.strip() for c in candidates.split(",") if c.strip()] if candidates else None
-        cands = _guard(K.candidates_of, cfg, names)
+        cands = guard(K.candidates_of, cfg, names)
         _echo(f"model: DEM calibration {model_spec}; own knobs {', '.join(own)}; candidates "
               f"{', '.join(c.name for c in cands)}; {len(plan)} tests, {1 + len(own) + len(cands)} evaluations; "
               f"{executor.workers} worker(s) ({executor.backend})")
@@ -419,36 +400,35 @@ def dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidat
     for line in d.explanation:
         _echo(line)
     _echo(_cost_line(ev.cost()))
-    rows = _records(d.table.drop(columns=["log_p"]))
-    _emit(rows, fmt, f"DEM-level candidate effects (alpha {alpha:g}, Bonferroni: p < {d.threshold:.2g})")
+    rows = records(d.table.drop(columns=["log_p"]))
+    emit_compact(rows, fmt, f"DEM-level candidate effects (alpha {alpha:g}, Bonferroni: p < {d.threshold:.2g})")
 
 
 def dem_synth(output, config_path, sets, effect_specs, pressures, strains, cycles, monotonic, seed, noise, force,
               fmt, settings, workers=None, scheduler=None) -> None:
     """``liqdem synth --level dem``: measurement files made by DEM runs with hidden effects."""
-    from . import calibration as K
-    from . import dem_effects  # noqa: F401
-    from .config import load, parse_set
-    from .effects import parse_spec
+    from .. import calibration as K
+    from ..config import load, parse_set
+    from ..effects import parse_spec
 
     out = Path(output)
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
-        raise _bad(f"-o {output}: exists and is not an empty folder; pass --force to write into it")
+        raise bad_input(f"-o {output}: exists and is not an empty folder; pass --force to write into it")
     if cycles < 1:
-        raise _bad(f"--cycles {cycles}: must be >= 1")
+        raise bad_input(f"--cycles {cycles}: must be >= 1")
     if not noise >= 0:
-        raise _bad(f"--noise {noise:g}: must be >= 0")
+        raise bad_input(f"--noise {noise:g}: must be >= 0")
     if monotonic is not None and not monotonic > 0:
-        raise _bad(f"--monotonic {monotonic:g}: must be > 0 (the strain of the compression, %)")
-    cfg = _guard(load, config_path, _guard(parse_set, sets))
+        raise bad_input(f"--monotonic {monotonic:g}: must be > 0 (the strain of the compression, %)")
+    cfg = guard(load, config_path, guard(parse_set, sets))
     base = cfg.to_dict()
     sets_done = _settings(settings | {"seed": seed})
     values = {}
     for spec in effect_specs:
-        eff, vals = _guard(parse_spec, spec, "--effect", True)
+        eff, vals = guard(parse_spec, spec, "--effect", True)
         if eff.level != "dem":
-            raise _bad(f"--effect {spec}: {eff.name} is a {eff.level}-level effect; --level dem takes DEM-level "
-                       f"effects (liqdem effects --level dem)")
+            raise bad_input(f"--effect {spec}: {eff.name} is a {eff.level}-level effect; --level dem takes DEM-level "
+                            f"effects (liqdem effects --level dem)")
         for p in eff.params:
             values[f"{eff.name}.{p.name}"] = vals[p.name]
     plan = K.synthetic_plan(pressures, strains, cycles, monotonic)
@@ -461,8 +441,9 @@ def dem_synth(output, config_path, sets, effect_specs, pressures, strains, cycle
         executor.close()
     _echo(f"wrote {', '.join(str(f.name) for f in files)} and truth.toml in {output} (DEM runs in {out / 'dem'})")
     _echo(_cost_line(ev.cost()))
-    _emit([{"folder": str(output), "tests": len(plan), "effects": ", ".join(f"{k} = {v:g}" for k, v in values.items())
-            or "none", "particles": sets_done.particles, "seed": seed, "noise": noise}], fmt, "DEM-made measurements")
+    emit_compact([{"folder": str(output), "tests": len(plan),
+                   "effects": ", ".join(f"{k} = {v:g}" for k, v in values.items()) or "none",
+                   "particles": sets_done.particles, "seed": seed, "noise": noise}], fmt, "DEM-made measurements")
 
 
 COMMANDS = (calibrate_cmd,)

@@ -15,17 +15,20 @@ from pathlib import Path
 
 import click
 
-from .cli_analysis import CENSORED, FORMATS, MODEL_NAMES, _bad, _emit, _guard, _note, _records
-from .cli_calibrate import executor_options
+from .common import (
+    CENSORED,
+    FORMATS,
+    MODEL_NAMES,
+    bad_input,
+    emit_compact,
+    executor_options,
+    figures_note,
+    guard,
+    note,
+    records,
+)
 
 KINDS = ("wohler", "cyclic", "monotonic")
-
-def _all_levels() -> None:
-    """Register every level's effects: the DEM-level ones live in their own module, where it exists."""
-    import importlib.util
-
-    if importlib.util.find_spec("liqdem.dem_effects") is not None:
-        importlib.import_module("liqdem.dem_effects")
 
 
 def _measurement_options(fn):
@@ -51,17 +54,17 @@ def _model_options(fn):
 
 
 def _load(model_spec, measurements, kind, columns, units, wohler, group, censored):
-    from . import measurements as M
-    from .analysis.model import load_model
+    from .. import measurements as M
+    from ..analysis.model import load_model
 
     if not measurements:
-        raise _bad("MEASUREMENTS: give at least one measurement file (or builtin:paper)")
+        raise bad_input("MEASUREMENTS: give at least one measurement file (or builtin:paper)")
     if wohler is not None and wohler not in MODEL_NAMES:
-        raise _bad(f"--model {wohler}: unknown model; allowed {', '.join(MODEL_NAMES)}")
+        raise bad_input(f"--model {wohler}: unknown model; allowed {', '.join(MODEL_NAMES)}")
     if censored not in CENSORED:
-        raise _bad(f"--censored {censored}: allowed {', '.join(CENSORED)}")
-    meas = _guard(M.load, list(measurements), kind=kind, columns=list(columns), units=list(units))
-    model = _guard(load_model, model_spec, model=wohler, group=group, measurements=meas, censored=censored)
+        raise bad_input(f"--censored {censored}: allowed {', '.join(CENSORED)}")
+    meas = guard(M.load, list(measurements), kind=kind, columns=list(columns), units=list(units))
+    model = guard(load_model, model_spec, model=wohler, group=group, measurements=meas, censored=censored)
     return model, meas
 
 
@@ -79,7 +82,7 @@ def _figures_dir(model_spec, measurements, figures, no_figures) -> Path | None:
         else:
             out = Path("figures")
     if out.exists() and not out.is_dir():
-        raise _bad(f"--figures {out}: exists and is not a directory")
+        raise bad_input(f"--figures {out}: exists and is not a directory")
     return out
 
 
@@ -88,20 +91,15 @@ def _check_save(save):
         return None
     p = Path(save)
     if p.suffix.lower() not in (".toml", ".json"):
-        raise _bad(f"--save {save}: unknown format {p.suffix or '(no suffix)'}; allowed .toml, .json")
+        raise bad_input(f"--save {save}: unknown format {p.suffix or '(no suffix)'}; allowed .toml, .json")
     if not p.parent.is_dir():
-        raise _bad(f"--save {save}: folder {p.parent} does not exist")
+        raise bad_input(f"--save {save}: folder {p.parent} does not exist")
     return p
 
 
 def _notes(model, meas):
     for n in [*model.notes, *meas.notes]:
-        _note(n)
-
-
-def _figures_note(paths):
-    if paths:
-        click.echo(f"figures: {len(paths)} files in {Path(paths[0]).parent}", err=True)
+        note(n)
 
 
 @click.command("compare")
@@ -140,34 +138,33 @@ def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns
     eps_zz_pct, q_kPa, p_kPa; optionally test_id), monotonic curves (eps_zz_pct, q_kPa); or
     builtin:paper (the paper's measured N_U: LEAP at 100 kPa, Vasko at 200 kPa).
     """
-    from .analysis import compare as C
-    from .cli_calibrate import dem_compare, is_calibration
-    from .effects import get
+    from ..analysis import compare as C
+    from ..effects import get
+    from .calibrate import dem_compare, is_calibration
 
     if is_calibration(model_spec):
         if with_effects or save:
-            raise _bad("--with and --save refit a fatigue model; for a calibration folder add an effect with "
-                       "liqdem calibrate --start MODEL --with EFFECT")
+            raise bad_input("--with and --save refit a fatigue model; for a calibration folder add an effect with "
+                            "liqdem calibrate --start MODEL --with EFFECT")
         return dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt,
                            _figures_dir(model_spec, measurements, figures, no_figures), workers, scheduler)
     if workers or scheduler:
-        raise _bad("--workers, --scheduler: only for a calibration folder as MODEL (DEM runs)")
-    _all_levels()
+        raise bad_input("--workers, --scheduler: only for a calibration folder as MODEL (DEM runs)")
     out = _figures_dir(model_spec, measurements, figures, no_figures)
     save_path = _check_save(save)
     if save_path is not None and not with_effects:
-        raise _bad("--save: only with --with (it writes the re-fitted model)")
+        raise bad_input("--save: only with --with (it writes the re-fitted model)")
     for e in with_effects:
-        _guard(get, e, "--with")
+        guard(get, e, "--with")
     model, meas = _load(model_spec, measurements, kind, columns, units, wohler, group, censored)
-    rep = _guard(C.compare, model, meas)
+    rep = guard(C.compare, model, meas)
     refit = None
     if with_effects:
-        refit = _guard(C.add_effects, model, meas, list(with_effects))
-        after = _guard(C.compare, refit.model, meas)
+        refit = guard(C.add_effects, model, meas, list(with_effects))
+        after = guard(C.compare, refit.model, meas)
     _notes(model, meas)
     for n in rep.not_compared:
-        _note(f"not compared: {n}")
+        note(f"not compared: {n}")
     click.echo(f"model: {model.label}: {model.equation()}", err=True)
     for line in rep.verdict:
         click.echo(line, err=True)
@@ -177,34 +174,34 @@ def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns
             click.echo(line, err=True)
     paths = []
     if out is not None:
-        from .plots import compare_figures
+        from ..analysis.plots import compare_figures
 
         paths = compare_figures(rep, out)
         if refit is not None:
             paths += compare_figures(after, out, suffix="_with_" + "_".join(with_effects))
     if save_path is not None:
-        from .analysis.params import write_params
+        from ..analysis.params import write_params
 
         write_params(save_path, refit.model.as_dict())
         click.echo(f"wrote {save_path}", err=True)
-    _figures_note(paths)
+    figures_note(paths)
     if refit is not None:
-        rows = _records(refit.steps)
+        rows = records(refit.steps)
         if fmt == "table":
             rows = [{"observable": r["observable"], "step": r["step"], "params": r["params"], "n": r["n"],
                      "rms": r["rms"], "AIC": r["AIC"], "BIC": r["BIC"], "dAIC": r["dAIC"], "dBIC": r["dBIC"],
                      "added": r["added"], "p": r["p_value"], "verdict": r["verdict"]} for r in rows]
-        _emit(rows, fmt, f"adding {', '.join(with_effects)} to {model.label}")
+        emit_compact(rows, fmt, f"adding {', '.join(with_effects)} to {model.label}")
         return
     if per_test:
         table = rep.residuals.drop(columns=[c for c in ("N_U_measured",) if c in rep.residuals])
-        _emit(_records(table), fmt, "measured against modelled, per test")
+        emit_compact(records(table), fmt, "measured against modelled, per test")
         return
-    rows = _records(rep.summary)
+    rows = records(rep.summary)
     if fmt == "table":
         rows = [{"observable": r["observable"], "group": r["group"], "n": r["n"], "measured": r["measured"],
                  "model": r["model"], "bias": r["bias"], "rms": r["rms"], "error": r["error"]} for r in rows]
-    _emit(rows, fmt, f"{model.label} against {', '.join(meas.sources)}")
+    emit_compact(rows, fmt, f"{model.label} against {', '.join(meas.sources)}")
 
 
 @click.command("diagnose")
@@ -242,31 +239,31 @@ def diagnose_cmd(model_spec, measurements, wohler, group, censored, kind, column
     calibration folder (liqdem calibrate).
     MEASUREMENTS: as for liqdem compare.
     """
-    from .analysis import compare as C
-    from .cli_calibrate import dem_diagnose, is_calibration
+    from ..analysis import compare as C
+    from .calibrate import dem_diagnose, is_calibration
 
     if not 0 < alpha < 1:
-        raise _bad(f"--alpha {alpha:g}: allowed > 0 and < 1")
+        raise bad_input(f"--alpha {alpha:g}: allowed > 0 and < 1")
     if is_calibration(model_spec):
         return dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidates, dose, fmt, workers,
                             scheduler)
     if candidates:
-        raise _bad("--candidates: only for a calibration folder as MODEL (DEM level)")
+        raise bad_input("--candidates: only for a calibration folder as MODEL (DEM level)")
     if workers or scheduler:
-        raise _bad("--workers, --scheduler: only for a calibration folder as MODEL (DEM runs)")
+        raise bad_input("--workers, --scheduler: only for a calibration folder as MODEL (DEM runs)")
     model, meas = _load(model_spec, measurements, kind, columns, units, wohler, group, censored)
-    rep = _guard(C.diagnose, model, meas, alpha=alpha)
+    rep = guard(C.diagnose, model, meas, alpha=alpha)
     _notes(model, meas)
     click.echo(f"model: {model.label}: {model.equation()}", err=True)
     for line in rep.explanation:
         click.echo(line, err=True)
-    rows = _records(rep.table.drop(columns=["coef", "log_p"]))
+    rows = records(rep.table.drop(columns=["coef", "log_p"]))
     if fmt == "table":
         rows = [{"rank": r["rank"], "effect": r["effect"], "params": r["params"], "n": r["n"], "LM": r["lm"],
                  "p": r["p_value"], "explained": r["explained"], "sign": r["sign"], "fitted": r["fitted"],
                  "significant": "yes" if r["significant"] else "", "note": r["why"]} for r in rows]
-    _emit(rows, fmt, f"candidate effects for {model.label} (alpha {alpha:g}, Bonferroni over {rep.m}: "
-                     f"p < {rep.threshold:.2g})")
+    emit_compact(rows, fmt, f"candidate effects for {model.label} (alpha {alpha:g}, Bonferroni over {rep.m}: "
+                            f"p < {rep.threshold:.2g})")
 
 
 def _floats(text, option):
@@ -275,9 +272,9 @@ def _floats(text, option):
     try:
         vals = [float(v) for v in str(text).split(",") if v.strip()]
     except ValueError:
-        raise _bad(f"{option} {text}: give numbers separated by commas") from None
+        raise bad_input(f"{option} {text}: give numbers separated by commas") from None
     if not vals or any(not v > 0 for v in vals):
-        raise _bad(f"{option} {text}: give numbers > 0 separated by commas")
+        raise bad_input(f"{option} {text}: give numbers > 0 separated by commas")
     return vals
 
 
@@ -333,55 +330,55 @@ def synth_cmd(model_spec, output, effect_specs, noise_given, n_tests, seed, pres
     differ as real ones do). truth.toml records the configuration that made them.
     """
     if level == "dem":
-        from .cli_calibrate import dem_synth
+        from .calibrate import dem_synth
 
         if model_spec != "builtin:table7":
-            raise _bad(f"MODEL {model_spec}: --level dem takes its model from --config and --set")
+            raise bad_input(f"MODEL {model_spec}: --level dem takes its model from --config and --set")
         if wohler or group or curves is not None:
-            raise _bad("--model, --group, --curves/--no-curves: only at --level regression (--level dem writes the "
-                       "time series of its runs)")
+            raise bad_input("--model, --group, --curves/--no-curves: only at --level regression (--level dem writes "
+                            "the time series of its runs)")
         settings = {"particles": particles, "rate_factor": rate_factor, "void_ratio_tolerance": void_ratio_tolerance,
                     "specimens": specimens}
         return dem_synth(output, config_path, sets, effect_specs, _floats(pressures, "--pressures") or [100.0],
                          _floats(strains, "--strains") or [0.1], cycles, monotonic, seed,
                          0.0 if noise_given is None else noise_given, force, fmt, settings, workers, scheduler)
     if workers or scheduler:
-        raise _bad("--workers, --scheduler: only at --level dem (the regression level runs no DEM)")
+        raise bad_input("--workers, --scheduler: only at --level dem (the regression level runs no DEM)")
     if config_path or sets or monotonic or particles or rate_factor or specimens or void_ratio_tolerance:
-        raise _bad("--config, --set, --monotonic, --particles, --rate-factor, --specimens, --void-ratio-tolerance: "
-                   "only with --level dem")
+        raise bad_input("--config, --set, --monotonic, --particles, --rate-factor, --specimens, "
+                        "--void-ratio-tolerance: only with --level dem")
     noise = 0.15 if noise_given is None else noise_given
-    from .analysis.model import load_model
-    from .analysis.synthetic import SYNTH_PRESSURES_KPA, SYNTH_STRAINS_PCT, make_measurements
-    from .effects import parse_spec
+    from ..analysis.model import load_model
+    from ..analysis.synthetic import SYNTH_PRESSURES_KPA, SYNTH_STRAINS_PCT, make_measurements
+    from ..effects import parse_spec
 
     if n_tests < 4:
-        raise _bad(f"--tests {n_tests}: must be >= 4")
+        raise bad_input(f"--tests {n_tests}: must be >= 4")
     if not noise >= 0:
-        raise _bad(f"--noise {noise:g}: must be >= 0")
+        raise bad_input(f"--noise {noise:g}: must be >= 0")
     if not theta_sd >= 0:
-        raise _bad(f"--theta-sd {theta_sd:g}: must be >= 0")
+        raise bad_input(f"--theta-sd {theta_sd:g}: must be >= 0")
     if seed < 0:
-        raise _bad(f"--seed {seed}: must be >= 0")
+        raise bad_input(f"--seed {seed}: must be >= 0")
     if wohler is not None and wohler not in MODEL_NAMES:
-        raise _bad(f"--model {wohler}: unknown model; allowed {', '.join(MODEL_NAMES)}")
-    _all_levels()
+        raise bad_input(f"--model {wohler}: unknown model; allowed {', '.join(MODEL_NAMES)}")
     ps = _floats(pressures, "--pressures") or SYNTH_PRESSURES_KPA
     es = _floats(strains, "--strains") or SYNTH_STRAINS_PCT
-    effs = [_guard(parse_spec, s) for s in effect_specs]
+    effs = [guard(parse_spec, s) for s in effect_specs]
     if model_spec in ("builtin:table7", "table7"):
         wohler = wohler or "eps"
         group = group or "100 kPa"
-    model = _guard(load_model, model_spec, model=wohler, group=group)
-    doc = _guard(make_measurements, output, model, effs, noise_sd=noise, n_tests=n_tests, seed=seed, pressures=ps,
-                 strains=es, curves=curves, theta_sd=theta_sd, force=force)
+    model = guard(load_model, model_spec, model=wohler, group=group)
+    doc = guard(make_measurements, output, model, effs, noise_sd=noise, n_tests=n_tests, seed=seed, pressures=ps,
+                strains=es, curves=curves, theta_sd=theta_sd, force=force)
     click.echo(f"wrote {', '.join(doc['files'])} and synth.toml in {output}", err=True)
     if doc["dropped_beyond_max_cycles"]:
-        _note(f"{doc['dropped_beyond_max_cycles']} tests beyond {doc['max_cycles']} cycles left out")
+        note(f"{doc['dropped_beyond_max_cycles']} tests beyond {doc['max_cycles']} cycles left out")
     effects_text = "; ".join(f"{k}: " + ", ".join(f"{p} = {v:g}" for p, v in vals.items())
                              for k, vals in doc["effects"].items()) or "none"
-    _emit([{"folder": str(output), "tests": doc["tests"], "model": doc["model"]["label"], "effects": effects_text,
-            "noise_sd": noise, "seed": seed, "curves": doc["curves"]}], fmt, "synthetic measurements")
+    emit_compact([{"folder": str(output), "tests": doc["tests"], "model": doc["model"]["label"],
+                   "effects": effects_text, "noise_sd": noise, "seed": seed, "curves": doc["curves"]}], fmt,
+                 "synthetic measurements")
 
 
 @click.command("effects")
@@ -390,13 +387,12 @@ def synth_cmd(model_spec, output, effect_specs, noise_given, n_tests, seed, pres
 def effects_cmd(level, fmt):
     """The effect registry: every effect's name, level, parameters (0 = absent), how it enters the model
     and its physics."""
-    from .effects import REGISTRY
+    from ..effects import REGISTRY
 
-    _all_levels()
     rows = [e.describe() for e in REGISTRY.values() if level is None or e.level == level]
     if fmt == "table":
         rows = [{k: r[k] for k in ("effect", "level", "enters", "parameters")} for r in rows]
-    _emit(rows, fmt, "effects")
+    emit_compact(rows, fmt, "effects")
 
 
 COMMANDS = (compare_cmd, diagnose_cmd, synth_cmd, effects_cmd)

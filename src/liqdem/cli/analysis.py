@@ -11,121 +11,58 @@ Heavy imports (pandas, statsmodels, matplotlib) happen inside the commands; numb
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import click
 
-FORMATS = click.Choice(["table", "csv", "json"])
-MODEL_NAMES = ("eps", "eps-cc", "eps-d80", "eps-cc-d80")  # liqdem.analysis.regression.MODELS
-CENSORED = ("exclude", "tobit")
-
-
-def _bad(message: str):
-    from .cli import BadInput
-
-    return BadInput(message)
-
-
-def _guard(fn, *args, **kwargs):
-    """Run a library call, mapping bad input (ConfigError, DataError) to exit 2."""
-    from .config import ConfigError
-
-    try:
-        return fn(*args, **kwargs)
-    except ConfigError as exc:
-        raise _bad(str(exc)) from None
+from .common import (
+    CENSORED,
+    FORMATS,
+    MODEL_NAMES,
+    bad_input,
+    emit_compact,
+    figures_note,
+    guard,
+    note,
+    records,
+)
 
 
 def _check_data_path(path: str) -> None:
     p = Path(path)
     if not p.exists():
-        raise _bad(f"DIR {path}: no such file or directory; give a campaign folder, a cyclic run directory "
-                   f"or a summary CSV")
+        raise bad_input(f"DIR {path}: no such file or directory; give a campaign folder, a cyclic run directory "
+                        f"or a summary CSV")
 
 
 def _figure_dir(path: str, figures: str | None, no_figures: bool) -> Path | None:
-    from .analysis.data import figures_home
+    from ..analysis.data import figures_home
 
     if no_figures:
         return None
     out = Path(figures) if figures else figures_home(path)
     if out.exists() and not out.is_dir():
-        raise _bad(f"--figures {out}: exists and is not a directory")
+        raise bad_input(f"--figures {out}: exists and is not a directory")
     return out
 
 
 def _check_models(models) -> list[str] | None:
     for m in models:
         if m not in MODEL_NAMES:
-            raise _bad(f"--model {m}: unknown model; allowed {', '.join(MODEL_NAMES)}")
+            raise bad_input(f"--model {m}: unknown model; allowed {', '.join(MODEL_NAMES)}")
     return list(dict.fromkeys(models)) or None
 
 
 def _check_censored(censored: str) -> str:
     if censored not in CENSORED:
-        raise _bad(f"--censored {censored}: allowed {', '.join(CENSORED)}")
+        raise bad_input(f"--censored {censored}: allowed {', '.join(CENSORED)}")
     return censored
-
-
-def _plain(v):
-    """Python scalars for the emitters; NaN and NA as None (JSON null, empty CSV cell)."""
-    if hasattr(v, "item") and not isinstance(v, (list, dict, str)):
-        v = v.item()
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return None
-    return v
-
-
-def _records(df) -> list[dict]:
-    return [{k: _plain(v) for k, v in r.items()} for r in df.to_dict("records")]
-
-
-def _cell(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
-
-
-def _emit(rows: list[dict], fmt: str, title: str) -> None:
-    """csv and json through the shared emitter; tables with compact numbers and, when stdout is not
-    a terminal, wide enough not to wrap."""
-    if fmt != "table" or len(rows) == 1:
-        from .cli import emit
-
-        if fmt == "table":
-            rows = [{k: ("" if v is None else v) for k, v in r.items()} for r in rows]
-        emit(rows, fmt, title=title)
-        return
-    import sys
-
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=title)
-    keys = list(rows[0]) if rows else []
-    for k in keys:
-        table.add_column(k, justify="left" if rows and isinstance(rows[0][k], str) else "right")
-    for r in rows:
-        table.add_row(*[_cell(r[k]) for k in keys])
-    Console(width=None if sys.stdout.isatty() else 240).print(table)
-
-
-def _note(text: str) -> None:
-    click.echo(f"note: {text}", err=True)
 
 
 def _pm(v, se) -> str:
     if v is None:
         return ""
     return f"{v:.3g}±{se:.2g}" if se is not None else f"{v:.3g}"
-
-
-def _figures_note(paths) -> None:
-    if paths:
-        click.echo(f"figures: {len(paths)} files in {Path(paths[0]).parent}", err=True)
 
 
 @click.command("fit-theta")
@@ -148,37 +85,37 @@ def fit_theta_cmd(path, per_run, min_cycles, delta_f, figures, no_figures, fmt):
     """
     _check_data_path(path)
     if min_cycles < 2:
-        raise _bad(f"--min-cycles {min_cycles}: must be >= 2 (a cycle before N_U and N_U itself)")
+        raise bad_input(f"--min-cycles {min_cycles}: must be >= 2 (a cycle before N_U and N_U itself)")
     if not 0 <= delta_f < 1:
-        raise _bad(f"--delta-f {delta_f:g}: allowed >= 0 and < 1")
+        raise bad_input(f"--delta-f {delta_f:g}: allowed >= 0 and < 1")
     out = _figure_dir(path, figures, no_figures)
-    from .analysis import fit_theta_campaign
+    from ..analysis import fit_theta_campaign
 
-    rep = _guard(fit_theta_campaign, path, delta_f=delta_f, min_cycles=min_cycles, figures=out)
+    rep = guard(fit_theta_campaign, path, delta_f=delta_f, min_cycles=min_cycles, figures=out)
     runs = rep.runs
     skipped = runs.loc[~runs["status"].isin(["fitted", "at bound"])]
     if len(skipped):
         parts = ", ".join(f"{n} {s}" for s, n in skipped["status"].value_counts().items())
-        _note(f"{len(skipped)} of {len(runs)} runs not fitted ({parts})" +
-              ("" if per_run else "; --per-run lists them"))
+        note(f"{len(skipped)} of {len(runs)} runs not fitted ({parts})" +
+             ("" if per_run else "; --per-run lists them"))
     bound = int((runs["status"] == "at bound").sum())
     if bound:
-        _note(f"{bound} runs with theta at a bound of the fit (0.05 or 10), kept in the statistics")
+        note(f"{bound} runs with theta at a bound of the fit (0.05 or 10), kept in the statistics")
     first = int(((runs["reference"] == "first cycle") & runs["status"].isin(["fitted", "at bound"])).sum())
     if first:
-        _note(f"{first} runs give delta_s relative to their first cycle (delta_s(1) = 1); the paper's reference "
-              f"is the monotonic backbone (liqdem cyclic --reference)")
-    _figures_note(rep.figures)
+        note(f"{first} runs give delta_s relative to their first cycle (delta_s(1) = 1); the paper's reference "
+             f"is the monotonic backbone (liqdem cyclic --reference)")
+    figures_note(rep.figures)
     if per_run:
-        _emit(_records(runs), fmt, "theta per run")
+        emit_compact(records(runs), fmt, "theta per run")
         return
-    rows = _records(rep.conditions)
+    rows = records(rep.conditions)
     if fmt == "table":
         rows = [{"p0 kPa": r["p0_kPa"], "eps %": r["strain_amp_pct"], "runs": r["runs"], "fitted": r["fitted"],
                  "censored": r["censored"], "too few": r["too_few_cycles"], "other": r["other"],
                  "N_U mean": r["N_U_mean"], "theta mean": r["theta_mean"], "sd": r["theta_sd"],
                  "COV": r["theta_cov"], "se of mean": r["theta_mean_se"]} for r in rows]
-    _emit(rows, fmt, "theta per condition (Tables 5-6)")
+    emit_compact(rows, fmt, "theta per condition (Tables 5-6)")
 
 
 @click.command("regress")
@@ -212,36 +149,36 @@ def regress_cmd(path, models, censored, with_effects, figures, no_figures, fmt):
     models = _check_models(models)
     censored = _check_censored(censored)
     out = _figure_dir(path, figures, no_figures)
-    from .analysis import regress_campaign
+    from ..analysis import regress_campaign
 
     if with_effects:
-        from .analysis import regress_with_effects
+        from ..analysis import regress_with_effects
 
-        steps = _guard(regress_with_effects, path, list(with_effects), models=models, censored=censored)
-        rep = _guard(regress_campaign, path, models=models, censored=censored, figures=out)
-        _figures_note(rep.figures)
-        rows = _records(steps)
+        steps = guard(regress_with_effects, path, list(with_effects), models=models, censored=censored)
+        rep = guard(regress_campaign, path, models=models, censored=censored, figures=out)
+        figures_note(rep.figures)
+        rows = records(steps)
         if fmt == "table":
             rows = [{k: r[k] for k in ("model", "group", "step", "n", "rms", "AIC", "BIC", "dAIC", "dBIC", "added")}
                     | {"p": r["p_value"], "verdict": r["verdict"]} for r in rows]
-        _emit(rows, fmt, f"Wöhler regressions with {', '.join(with_effects)} "
-                         f"({'OLS' if censored == 'exclude' else 'Tobit'})")
+        emit_compact(rows, fmt, f"Wöhler regressions with {', '.join(with_effects)} "
+                                f"({'OLS' if censored == 'exclude' else 'Tobit'})")
         return
-    rep = _guard(regress_campaign, path, models=models, censored=censored, figures=out)
+    rep = guard(regress_campaign, path, models=models, censored=censored, figures=out)
     c = rep.counts
     if c["censored"]:
         if censored == "exclude":
-            _note(f"{c['censored']} censored runs (no liquefaction by the cycle cap) left out of the OLS fits, "
-                  f"counted in n_censored; --censored tobit fits them by a censored likelihood")
+            note(f"{c['censored']} censored runs (no liquefaction by the cycle cap) left out of the OLS fits, "
+                 f"counted in n_censored; --censored tobit fits them by a censored likelihood")
         else:
-            _note(f"{c['censored']} censored runs enter the Tobit fits as N_U > cycles_run")
+            note(f"{c['censored']} censored runs enter the Tobit fits as N_U > cycles_run")
     if c["not_complete"]:
-        _note(f"{c['not_complete']} runs not complete, left out")
+        note(f"{c['not_complete']} runs not complete, left out")
     bad = [f for f in rep.fits if f.status != "fitted"]
     for f in bad:
-        _note(f"{f.model} {f.group}{' + ln p0' if f.pressure_term else ''}: {f.status}")
-    _figures_note(rep.figures)
-    rows = _records(rep.coefficients)
+        note(f"{f.model} {f.group}{' + ln p0' if f.pressure_term else ''}: {f.status}")
+    figures_note(rep.figures)
+    rows = records(rep.coefficients)
     if fmt == "table":
         rows = [{"model": r["model"], "group": r["group"] + (" + ln p0" if r["pressure_term"] else ""),
                  "n": r["n"], "cens.": r["n_censored"],
@@ -249,7 +186,7 @@ def regress_cmd(path, models, censored, with_effects, figures, no_figures, fmt):
                  "R2": r["R2"], "AIC": r["AIC"], "BIC": r["BIC"]} for r in rows]
         empty = [k for k in "abcde" if all(r[k] == "" for r in rows)]  # e.g. e with one pressure
         rows = [{k: v for k, v in r.items() if k not in empty} for r in rows]
-    _emit(rows, fmt, f"Wöhler regressions ({'OLS' if censored == 'exclude' else 'Tobit'})")
+    emit_compact(rows, fmt, f"Wöhler regressions ({'OLS' if censored == 'exclude' else 'Tobit'})")
 
 
 @click.command("export-params")
@@ -277,18 +214,18 @@ def export_params_cmd(path, output, models, censored, draw, seed, min_cycles, fm
     models = _check_models(models)
     censored = _check_censored(censored)
     if draw < 0:
-        raise _bad(f"--draw {draw}: must be >= 0")
+        raise bad_input(f"--draw {draw}: must be >= 0")
     if seed < 0:
-        raise _bad(f"--seed {seed}: must be >= 0")
+        raise bad_input(f"--seed {seed}: must be >= 0")
     if min_cycles < 2:
-        raise _bad(f"--min-cycles {min_cycles}: must be >= 2")
-    from .analysis import export_params
+        raise bad_input(f"--min-cycles {min_cycles}: must be >= 2")
+    from ..analysis import export_params
 
-    doc = _guard(export_params, path, output, models=models, censored=censored, draw=draw, seed=seed,
-                 min_cycles=min_cycles)
+    doc = guard(export_params, path, output, models=models, censored=censored, draw=draw, seed=seed,
+                min_cycles=min_cycles)
     click.echo(f"wrote {output}", err=True)
-    _emit([{"file": str(output), "theta_conditions": len(doc.get("theta", [])),
-            "wohler_fits": len(doc.get("wohler", [])), "draws": draw}], fmt, "parameters exported")
+    emit_compact([{"file": str(output), "theta_conditions": len(doc.get("theta", [])),
+                   "wohler_fits": len(doc.get("wohler", [])), "draws": draw}], fmt, "parameters exported")
 
 
 COMMANDS = (fit_theta_cmd, regress_cmd, export_params_cmd)

@@ -1,40 +1,22 @@
-"""The ``liqdem`` command line: thin click commands over :mod:`liqdem.api`.
+"""``liqdem sample``, ``cyclic`` and ``monotonic``: the simulations of the laboratory element tests
+(thin click commands over :mod:`liqdem.api`), and the options they share.
 
-Data go to stdout (``--format table|csv|json``), messages and progress to stderr. Exit codes:
-0 success, 1 the run failed (e.g. diverged or an unreachable target), 2 bad input.
-Heavy imports (numba) happen inside the commands so that ``liqdem --help`` is instant.
+Each writes a run directory (run.toml + CSV tables). A configuration is the defaults (or a
+specimen's), then ``--config``, then ``--set`` and ``--effect``, then the explicit options. A bad
+input exits 2, a run that fails (a specimen that cannot be prepared, a diverged run) exits 1.
 """
 
 from __future__ import annotations
 
-import json
-import sys
-
 import click
 
-from . import __version__
-from .config import ConfigError
-
-FORMATS = click.Choice(["table", "csv", "json"])
-
-
-class BadInput(click.ClickException):
-    exit_code = 2
-
-    def show(self, file=None):
-        click.echo(f"error: {self.message}", err=True)
-
-
-class RunFailed(click.ClickException):
-    exit_code = 1
-
-    def show(self, file=None):
-        click.echo(f"failed: {self.message}", err=True)
+from ..config import ConfigError
+from .common import FORMATS, BadInput, RunFailed, emit
 
 
 def _config(config_file, sets, base=None, **cli_values):
     """Defaults (or a specimen's config) < --config file < --set < explicit options."""
-    from .config import load, parse_set
+    from ..config import load, parse_set
 
     overrides = parse_set(sets)
     for key, value in cli_values.items():
@@ -45,7 +27,7 @@ def _config(config_file, sets, base=None, **cli_values):
 
 def _effect_sets(effects):
     """``--effect NAME[:param=value]`` as ``--set`` overrides (numba stays out of --help)."""
-    from .cli_effects import effect_sets
+    from ..effects import effect_sets
 
     return effect_sets(effects)
 
@@ -68,56 +50,16 @@ def run_options(fn):
 
 
 def _specimen_config(specimen):
-    from .store import RunDir
+    from ..store import RunDir
 
     return RunDir(specimen).read().get("config", {}) if specimen else None
 
 
-def emit(rows: list[dict], fmt: str, title: str | None = None) -> None:
-    """Print a small table of results on stdout."""
-    if fmt == "json":
-        click.echo(json.dumps(rows if len(rows) != 1 else rows[0], indent=2, default=float))
-        return
-    if fmt == "csv":
-        import csv
-
-        keys = list(rows[0]) if rows else []
-        writer = csv.DictWriter(sys.stdout, fieldnames=keys, lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(rows)
-        return
-    from rich.console import Console
-    from rich.table import Table
-
-    # on a pipe or file rich would wrap to 80 columns: give it room instead
-    console = Console() if sys.stdout.isatty() else Console(width=200)
-    table = Table(title=title)
-    keys = list(rows[0]) if rows else []
-    if len(rows) == 1:  # one record: a quantity / value column pair reads better
-        table.add_column("quantity")
-        table.add_column("value", justify="right")
-        for k in keys:
-            table.add_row(k, _fmt(rows[0][k]))
-        console.print(table)
-        return
-    for k in keys:
-        table.add_column(k)
-    for row in rows:
-        table.add_row(*[_fmt(row[k]) for k in keys])
-    console.print(table)
-
-
-def _fmt(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    return str(v)
-
-
 def _guard(fn, *args, **kwargs):
     """Run an API call, mapping its exceptions to exit codes."""
-    from .dem.engine import SimulationDiverged
-    from .protocols.prepare import PreparationError
-    from .psd import GradingError
+    from ..dem.engine import SimulationDiverged
+    from ..protocols.prepare import PreparationError
+    from ..psd import GradingError
 
     try:
         return fn(*args, **kwargs)
@@ -127,23 +69,12 @@ def _guard(fn, *args, **kwargs):
         raise RunFailed(str(exc)) from None
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, prog_name="liqdem")
-def main():
-    """liqdem: cyclic undrained triaxial tests of sand by DEM, and the degradation laws
-    derived from them.
-
-    Strains are in percent, pressures in kPa, sizes in mm. Every command that makes something
-    writes a run directory (run.toml + CSV tables).
-    """
-
-
 def _sample_progress(stage, st):
     return (f"[sample] {stage:<24} step {st['steps']:>9,d}  p {st['p'] / 1e3:8.2f} kPa  "
             f"e {st['e']:.4f}  unbalanced {st['unbalanced']:.4f}  Z {st['coordination']:.2f}")
 
 
-@main.command()
+@click.command()
 @click.option("--pressure", type=float, help="confining pressure, kPa [100]")
 @click.option("--void-ratio", type=float, help="target void ratio [0.608]")
 @click.option("--particles", type=int, help="number of spheres [3000]")
@@ -160,8 +91,8 @@ def sample(pressure, void_ratio, particles, seed, grading, friction, output, con
         "sample.particles": particles, "sample.seed": seed, "sample.grading": grading,
         "material.friction_deg": friction,
     })
-    from . import api
-    from .progress import Reporter
+    from .. import api
+    from ..progress import Reporter
 
     with Reporter(_sample_progress, quiet=quiet) as rep:
         run = _guard(api.sample, cfg, output, force=force, progress=rep)
@@ -196,7 +127,7 @@ def _next_free(path):
     return Path(f"{p}-{k}")
 
 
-@main.command()
+@click.command()
 @click.argument("specimen", required=False, type=click.Path())
 @click.option("--strain", type=float, help="axial strain amplitude, percent [0.1]")
 @click.option("--csr", type=float, help="stress-controlled instead: cyclic stress ratio q_ampl / (2 p'0), "
@@ -221,8 +152,8 @@ def cyclic(specimen, strain, csr, simple_shear, frequency, max_cycles, friction,
     specimen (the paper's: 3000 particles, 100 kPa, e = 0.608) is prepared once and reused from a
     cache.
     """
-    from . import api
-    from .progress import Reporter
+    from .. import api
+    from ..progress import Reporter
 
     if resume_dir:
         with Reporter(_cyclic_progress, quiet=quiet) as rep:
@@ -272,7 +203,7 @@ class _DualReporter:
         self.rep(stage, info)
 
 
-@main.command()
+@click.command()
 @click.argument("specimen", type=click.Path())
 @click.option("--strain", type=float, help="final axial strain, percent [1.0]")
 @click.option("--rate", type=float, help="axial strain rate, percent per second [0.0052]")
@@ -284,8 +215,8 @@ class _DualReporter:
 def monotonic(specimen, strain, rate, drained, extension, friction, output, config_file, sets, effects, force,
               fmt, quiet):
     """Monotonic triaxial compression, or --extension: undrained (constant volume) or --drained."""
-    from . import api
-    from .progress import Reporter
+    from .. import api
+    from ..progress import Reporter
 
     base = _guard(_specimen_config, specimen)
     cfg = _guard(_config, config_file, (*sets, *_guard(_effect_sets, effects)), base=base, **{
@@ -299,15 +230,10 @@ def monotonic(specimen, strain, rate, drained, extension, friction, output, conf
     emit([{"run": str(run.path), **s}], fmt, title="monotonic test")
 
 
-def _register_subcommands() -> None:
-    """The commands defined in their own modules (analysis, campaigns, compare/diagnose)."""
-    from . import cli_analysis, cli_calibrate, cli_campaign, cli_compare
-
-    for module in (cli_analysis, cli_campaign, cli_compare, cli_calibrate):
-        module.register(main)
+COMMANDS = (sample, cyclic, monotonic)
 
 
-_register_subcommands()
-
-if __name__ == "__main__":  # pragma: no cover
-    main()
+def register(group: click.Group) -> None:
+    """Add sample, cyclic and monotonic to the ``liqdem`` group."""
+    for cmd in COMMANDS:
+        group.add_command(cmd)

@@ -10,14 +10,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from .effects import EffectError
+from .registry import EffectError, at_level, parse_spec
 
 
 def effect_overrides(specs, where: str = "--effect") -> dict[str, Any]:
     """``["hertz:alpha=0.3", "k0-fabric"]`` -> {"material.stiffness_exponent": 0.3, "sample.k0": 0.5, ...}."""
-    from . import dem_effects  # noqa: F401  (registers the DEM-level effects)
-    from .effects import at_level, parse_spec
-
     out: dict[str, Any] = {}
     for spec in specs or ():
         eff, values = parse_spec(spec, where)

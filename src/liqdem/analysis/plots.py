@@ -37,7 +37,7 @@ def _figure(w: float = 6.4, h: float = 4.8):
 
 def save(fig, out_dir: str | Path, stem: str, formats=FORMATS) -> list[Path]:
     """Write ``fig`` as ``out_dir/stem.<fmt>`` for each format, each file atomically."""
-    from .store import write_atomic
+    from ..store import write_atomic
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -94,8 +94,8 @@ def _label_p(p0: float) -> str:
 def degradation_figures(table: pd.DataFrame, run_fits: pd.DataFrame, out_dir: str | Path,
                         delta_f: float = 0.1, formats=FORMATS) -> list[Path]:
     """Figs. 7 and 8 for every pressure of a campaign (runs with a cycles table only)."""
-    from .analysis.data import read_cycles
-    from .analysis.degradation import delta_s
+    from .data import read_cycles
+    from .degradation import delta_s
 
     fits = run_fits.merge(table[["run_id", "run_dir"]], on="run_id", how="left")
     ok = fits.loc[fits["status"].isin(["fitted", "at bound"])]
@@ -323,7 +323,7 @@ def _measured_model_figure(rep, out_dir, stem, formats):
         ax.set_ylabel("model N_U")
         ax.set_title(f"N_U (rms of ln N_U {rms:.2f}; dotted: factor 2)", fontsize=9)
         ax.legend(fontsize=6.5)
-    from .analysis.compare import OBSERVABLES
+    from .observables import OBSERVABLES
 
     for obs in others:
         ax = axes[k]

@@ -1,0 +1,173 @@
+"""Which DEM-level effect the model lacks (``liqdem diagnose CALIBRATION``).
+
+At the model's parameters, the sensitivity of every observable to each own knob and to a dose of
+each candidate effect the model lacks is measured by finite differences of real runs; the residual
+is scored against each candidate by the Lagrange-multiplier test of
+:func:`liqdem.analysis.equations.lm_scores`, the own knobs' sensitivities standing for the
+re-adjustment of the model's parameters, exactly as at the regression level.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from ..config import Config, from_dict
+from .evaluator import Evaluator
+from .fit import criteria, residuals
+from .plan import CalibrationError, apply, knob, transform
+
+
+def candidates_of(base_cfg: Config, names=None) -> list:
+    """The DEM-level effects a model lacks (all but those it holds at a dose), or those named."""
+    from .. import effects as fx
+
+    if names:
+        out = [fx.get(n, "--candidates") for n in names]
+        bad = [e.name for e in out if e.level != "dem"]
+        if bad:
+            raise CalibrationError(f"--candidates {', '.join(bad)}: not DEM-level effects")
+        return out
+    return [e for e in fx.at_level("dem") if e.is_absent(fx.values_in(e.name, base_cfg))]
+
+
+@dataclass
+class DemDiagnosis:
+    table: pd.DataFrame
+    baseline: dict
+    threshold: float
+    explanation: list[str]
+    residuals: pd.DataFrame
+
+
+def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[str], candidates: list,
+                 dose_fraction: float = 0.5, alpha: float = 0.01, sigma=None) -> DemDiagnosis:
+    """Rank the candidate effects by the score test on finite-difference sensitivities of real runs."""
+    from ..analysis.compare import lm_scores
+    from ..effects import values_in
+
+    if not 0 < alpha < 1:
+        raise CalibrationError(f"--alpha {alpha:g}: allowed > 0 and < 1")
+    if not 0 < dose_fraction <= 1:
+        raise CalibrationError(f"--dose {dose_fraction:g}: allowed > 0 and <= 1 (a fraction of the typical dose)")
+    if not own:
+        raise CalibrationError("diagnose: name at least one own knob of the model (its re-adjustment is the "
+                               "restricted fit)")
+    keys = ["test_id", "observable", "x"]
+    # every point of the diagnosis (the model, a step of each own knob, a dose of each candidate)
+    # at once: all their runs on the executor together
+    points = [(dict(values), "diagnose: model")]
+    own_used, own_h = [], []
+    for n in own:
+        k = knob(n)
+        v = dict(values)
+        v[n] = k.from_x(1.0, values[n])
+        if v[n] > k.hi:
+            v[n] = k.from_x(-1.0, values[n])
+        points.append((v, f"diagnose: {n}"))
+        own_used.append(n)
+        own_h.append(1.0 if v[n] > values[n] else -1.0)
+    doses = {}
+    cfg = from_dict(apply(ev.base, values))
+    for eff in candidates:
+        p = eff.params[0]
+        now = values_in(eff.name, cfg)[p.name]
+        if p.lo is not None and p.default == p.lo < 0 <= p.dose and now == p.default:
+            dose = p.dose / dose_fraction  # a cap whose absent value is "no cap" (negative): a weaker cap is higher
+        else:
+            dose = now + dose_fraction * (p.dose - p.default)
+        v = dict(values)
+        v[f"{eff.name}.{p.name}"] = dose
+        points.append((v, f"diagnose: {eff.name}"))
+        doses[eff.name] = (p.name, now, dose)
+    observed = ev.observe_many(points)
+    base_obs = observed[0]
+    res = residuals(measured, base_obs, sigma)
+    sig = res.set_index(keys)["sigma"]
+
+    def sens(obs: pd.DataFrame, h: float) -> np.ndarray:
+        a = res[keys].merge(base_obs, on=keys, how="left")
+        b = res[keys].merge(obs, on=keys, how="left")
+        d = np.empty(len(res))
+        for name in res["observable"].unique():
+            s = (res["observable"] == name).to_numpy()
+            d[s] = transform(name, b.loc[s, "model"]) - transform(name, a.loc[s, "model"])
+        return d / sig.reindex(pd.MultiIndex.from_frame(res[keys])).to_numpy(float) / h
+
+    X = np.column_stack([sens(obs, h) for obs, h in zip(observed[1:1 + len(own)], own_h, strict=True)])
+    y = res["weighted"].to_numpy(float)
+    cand = {eff.name: sens(obs, 1.0) for eff, obs in zip(candidates, observed[1 + len(own):], strict=True)}
+    sc = lm_scores(y, X, cand)
+    m = int(sc["testable"].sum())
+    threshold = alpha / m if m else alpha
+    rows = []
+    eff_by = {e.name: e.params[0] for e in candidates}
+    for r in sc.itertuples():
+        pname, now, dose = doses[r.candidate]
+        c = r.coef[0] if r.testable else math.nan
+        rows.append({"effect": r.candidate, "param": pname, "dose": dose, "lm": r.lm, "p_value": r.p_value,
+                     "log_p": r.log_p, "explained": r.explained, "coef": c,
+                     "suggested": _clip(now + c * (dose - now), eff_by[r.candidate]) if np.isfinite(c) else math.nan,
+                     "physical": is_physical(now + c * (dose - now), eff_by[r.candidate]) if np.isfinite(c) else False,
+                     "testable": bool(r.testable), "significant": bool(r.testable and r.p_value < threshold)})
+    table = pd.DataFrame(rows)
+    if len(table):
+        order = np.lexsort((-table["lm"].fillna(0.0).to_numpy(),
+                            np.where(table["testable"], table["log_p"].fillna(0.0), np.inf)))
+        table = table.iloc[order].reset_index(drop=True)
+        table.insert(0, "rank", [i + 1 if t else None for i, t in enumerate(table["testable"])])
+    base = criteria(y, len(own_used)) | {"own": ", ".join(own_used)}
+    beta, *_ = np.linalg.lstsq(X, y, rcond=None)
+    base["rms_readjusted"] = float(np.sqrt(np.mean((y - X @ beta) ** 2)))
+    diag = DemDiagnosis(table, base, threshold, [], res)
+    diag.explanation = _explain(diag, alpha, m)
+    return diag
+
+
+def is_physical(v: float, p) -> bool:
+    """Whether a linearised suggestion is a dose of the effect: inside the parameter's range and, for a cap
+    whose absent value is negative ("no cap"), a cap >= 0."""
+    if p.lo is not None and p.default == p.lo < 0 <= p.dose:
+        return bool(v >= 0.0 and (p.hi is None or v <= p.hi))
+    return bool(_clip(v, p) == v)
+
+
+def _clip(v: float, p) -> float:
+    """A linearised suggestion, inside the parameter's range."""
+    lo = -math.inf if p.lo is None else p.lo
+    hi = math.inf if p.hi is None else p.hi
+    return float(min(max(v, lo), hi))
+
+
+def _explain(d: DemDiagnosis, alpha: float, m: int) -> list[str]:
+    from .. import effects as fx
+
+    b = d.baseline
+    out = [f"weighted rms error {b['rms']:.3g} over {b['n']} observables as the model stands, "
+           f"{b['rms_readjusted']:.3g} once its own knobs ({b['own'] or 'none'}) re-adjust linearly."]
+    t = d.table.loc[d.table["testable"]] if len(d.table) else d.table
+    if t.empty:
+        out.append("No candidate effect can be tested on these measurements.")
+        return out
+    level = f"at the {alpha:g} level, Bonferroni over {m} candidates (p < {d.threshold:.2g})"
+    reverse = t.loc[t["significant"] & ~t["physical"]]
+    if len(reverse):
+        out.append("Significant but of the wrong sign (the fit would need the effect reversed, beyond its absent "
+                   "value; not a candidate): " + ", ".join(f"{r.effect} (p = {r.p_value:.2g})"
+                                                           for r in reverse.itertuples()) + ".")
+    ok = t.loc[t["physical"] | ~t["significant"]]
+    first = ok.iloc[0] if len(ok) else t.iloc[0]
+    if not first["significant"]:
+        out.append(f"Nothing significant is missing {level}: the strongest candidate, {first['effect']}, explains "
+                   f"{100 * first['explained']:.1f} % of the residual (p = {first['p_value']:.2g}).")
+        return out
+    eff = fx.get(first["effect"])
+    out.append(f"Missing: {eff.name} (p = {first['p_value']:.2g}, significant {level}); it explains "
+               f"{100 * first['explained']:.0f} % of the residual left after the model's own knobs re-adjust, and the "
+               f"linearised fit puts its {first['param']} near {first['suggested']:.3g}. {eff.explain} "
+               f"Physics: {eff.physics} Add it: liqdem calibrate MEASUREMENTS --start MODEL --with "
+               f"{eff.name}:{first['param']}={first['suggested']:.4g}.")
+    return out

@@ -1,0 +1,264 @@
+"""Fitting the DEM model to measurements: the residuals and their criteria, and the calibration's
+steps of bounded nonlinear least squares.
+
+**Residuals** (:func:`residuals`): the error of each observable, ln(measured / model) or a
+difference, divided by the observable's scale sigma into a weighted residual (the scales from the
+model's own ensemble of specimens where it has several, :func:`ensemble_sigma`); a DEM test that has
+not liquefied when its cycles are over gives its cycle count as a lower bound of N_U (counted,
+marked censored). :func:`criteria`: the rms error, AIC and BIC (Gaussian likelihood of the
+weighted residuals, as statsmodels' OLS).
+
+**calibrate** (:func:`calibrate`): steps of bounded nonlinear least squares
+(``scipy.optimize.least_squares``, trust region, forward-difference Jacobian of real DEM runs) on
+the weighted residuals. The paper's heuristic (:func:`paper_steps`): E and friction to the backbone
+and the first cycle, then eta_r to N_U (repeated ``rounds`` times), then each added effect's
+parameters together with those. Each step reports the rms error, AIC and BIC before and after.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..config import Config
+from .evaluator import Evaluator
+from .plan import SIGMA, CalibrationError, Settings, knob, measured_observables, plan_of, transform
+
+
+def residuals(measured: pd.DataFrame, model: pd.DataFrame, sigma: dict | None = None) -> pd.DataFrame:
+    """Measured against model, row by row: error (ln ratio or difference) and the weighted residual."""
+    sig = {k: v[1] for k, v in SIGMA.items()} | dict(sigma or {})
+    t = measured.merge(model, on=["test_id", "observable", "x"], how="inner")
+    err = np.empty(len(t))
+    for obs in t["observable"].unique():
+        sel = (t["observable"] == obs).to_numpy()
+        err[sel] = transform(obs, t.loc[sel, "measured"]) - transform(obs, t.loc[sel, "model"])
+    if "censored" in t:
+        # a DEM test that has not liquefied when its cycles were over gives a lower bound of N_U: below the
+        # measured N_U (a cycle cap under it) it says nothing, so it adds no error
+        blind = (t["observable"] == "N_U").to_numpy() & t["censored"].fillna(False).astype(bool).to_numpy() & \
+            (t["model"].to_numpy(float) <= t["measured"].to_numpy(float))
+        err[blind] = 0.0
+    t["error"] = err
+    t["sigma"] = t["observable"].map(sig).astype(float)
+    t["weighted"] = t["error"] / t["sigma"]
+    return t
+
+
+# the smallest scale an ensemble may give an observable's residual (in ln, or its own unit)
+SIGMA_FLOOR = 0.01
+
+
+def ensemble_sigma(model: pd.DataFrame, specimens: int) -> dict[str, float]:
+    """Residual scales from the model's own ensemble (``model``: rows of :meth:`Evaluator.observe`
+    with their ``spread``): per observable, the specimen-to-specimen standard deviation pooled over
+    the tests, sqrt(mean spread^2), times sqrt(1 + 1/k). That is the scatter of the error of one
+    measured specimen against the mean of k model specimens, when the measured specimens scatter
+    as the model's do. Observables with no spread (one specimen) are left out; none is below
+    SIGMA_FLOOR."""
+    if specimens < 2 or "spread" not in model:
+        return {}
+    out = {}
+    for obs, g in model.groupby("observable"):
+        s2 = g["spread"].to_numpy(float) ** 2
+        s2 = s2[np.isfinite(s2)]
+        if s2.size:
+            out[str(obs)] = max(float(np.sqrt(s2.mean()) * math.sqrt(1.0 + 1.0 / specimens)), SIGMA_FLOOR)
+    return out
+
+
+def noise_floor(files, calibration: str | Path, truth: dict, root: str | Path, executor=None) -> float:
+    """The weighted rms error that the truth (knob -> value on the default model) leaves at the measured
+    tests of ``files``, run on a calibration's specimens and with its residual scales: the noise
+    that no model can go below. The DEM runs go into ``root``."""
+    from .. import measurements as M
+    from ..store import RunDir
+
+    doc = RunDir(calibration).read()["calibration"]
+    meas = M.load(files)
+    settings = Settings(**doc["settings"])
+    plan, _ = plan_of(meas, settings, 100.0)
+    ev = Evaluator(root, Config().to_dict(), settings, plan, executor=executor)
+    r = residuals(measured_observables(meas, plan), ev.observe(truth), doc["sigma"])
+    return criteria(r["weighted"], 0)["rms"]
+
+
+def criteria(weighted, k: int) -> dict:
+    """rms of the weighted residuals, SSR, AIC and BIC (Gaussian likelihood with its scale fitted, as
+    statsmodels' OLS: -2 ln L = n (ln(2 pi SSR / n) + 1)) for ``k`` fitted parameters."""
+    w = np.asarray(weighted, dtype=float)
+    n = len(w)
+    ssr = float(np.sum(w**2))
+    m2ll = n * (math.log(2 * math.pi * max(ssr, 1e-300) / n) + 1.0) if n else math.nan
+    return {"n": n, "rms": math.sqrt(ssr / n) if n else math.nan, "SSR": ssr,
+            "AIC": m2ll + 2 * k, "BIC": m2ll + k * math.log(n) if n else math.nan}
+
+
+def summary_by_observable(res: pd.DataFrame) -> pd.DataFrame:
+    """Per observable: tests, bias and rms of the error, rms of the weighted residual."""
+    rows = []
+    for obs, g in res.groupby("observable", sort=False):
+        rows.append({"observable": obs, "n": len(g), "kind": SIGMA[obs][0], "bias": float(g["error"].mean()),
+                     "rms": float(np.sqrt(np.mean(g["error"] ** 2))),
+                     "rms_weighted": float(np.sqrt(np.mean(g["weighted"] ** 2)))})
+    return pd.DataFrame(rows, columns=["observable", "n", "kind", "bias", "rms", "rms_weighted"])
+
+
+@dataclass
+class Step:
+    name: str
+    knobs: list[str]
+    observables: list[str]
+
+
+def paper_steps(available: set[str], added: list[str], rounds: int = 1) -> tuple[list[Step], list[str]]:
+    """The paper's heuristic over the observables the measurements have: E and friction to the
+    backbone and the first cycle, then eta_r to N_U (``rounds`` times), then the added knobs with
+    the own ones to everything."""
+    notes = []
+    stiff = [o for o in ("q_backbone_kPa", "q_max_1_kPa", "secant_1_MPa") if o in available]
+    steps = []
+    for r in range(rounds):
+        tag = f" (round {r + 1})" if rounds > 1 else ""
+        if stiff:
+            steps.append(Step(f"E, friction to {', '.join(stiff)}{tag}", ["E", "friction"], stiff))
+        if "N_U" in available:
+            steps.append(Step(f"eta_r to N_U{tag}", ["eta_r"], ["N_U"]))
+    if not stiff:
+        notes.append("no backbone and no first-cycle q_max or stiffness in the measurements: E and friction stay "
+                     "as given")
+    if "N_U" not in available:
+        notes.append("no N_U in the measurements: eta_r stays as given")
+    if added:
+        own = [k for k, ok in (("E", bool(stiff)), ("friction", bool(stiff)), ("eta_r", "N_U" in available)) if ok]
+        steps.append(Step(f"+ {', '.join(added)} (with {', '.join(own) or 'nothing else'})", [*added, *own],
+                          sorted(available, key=list(SIGMA).index)))
+    return steps, notes
+
+
+@dataclass
+class Calibration:
+    values: dict[str, float]
+    steps: pd.DataFrame
+    residuals: pd.DataFrame  # every observable at the fitted values
+    start: pd.DataFrame  # every observable at the start values
+    sigma: dict[str, float]  # the residual scales used (given, else from the ensemble, else SIGMA's)
+
+
+def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, sigma, max_evals: int,
+              k_before: int, k_after: int):
+    """One step; ``k_before``/``k_after``: the distinct knobs fitted before it and once it is done."""
+    from scipy.optimize import least_squares
+
+    knobs = [knob(n) for n in step.knobs]
+    origin = {k.name: values[k.name] for k in knobs}
+    for k in knobs:
+        if k.log and not origin[k.name] > 0:
+            raise CalibrationError(f"knob {k.name} = {origin[k.name]:g}: a ln-fitted knob needs a start > 0")
+    sel = measured.loc[measured["observable"].isin(step.observables)].reset_index(drop=True)
+    if sel.empty:
+        raise CalibrationError(f"step {step.name}: the measurements have none of {', '.join(step.observables)}")
+    lo = np.array([k.to_x(k.lo, origin[k.name]) if not (k.log and k.lo <= 0) else -np.inf for k in knobs])
+    hi = np.array([k.to_x(k.hi, origin[k.name]) for k in knobs])
+    lo = np.minimum(lo, -1e-9)
+    hi = np.maximum(hi, 1e-9)
+    cache: dict[tuple, np.ndarray] = {}
+
+    def vals(x) -> dict:
+        v = dict(values)
+        for k, xi in zip(knobs, x, strict=True):
+            v[k.name] = float(min(max(k.from_x(float(xi), origin[k.name]), k.lo), k.hi))
+        return v
+
+    tests = set(sel["test_id"])  # an evaluation runs only the tests of the step's observables
+
+    def resid_many(xs, purposes) -> list[np.ndarray]:
+        keys = [tuple(np.round(np.asarray(x, float), 12)) for x in xs]
+        todo = {}
+        for key, x, purpose in zip(keys, xs, purposes, strict=True):
+            if key not in cache and key not in todo:
+                todo[key] = (vals(x), purpose)
+        for key, obs in zip(todo, ev.observe_many(list(todo.values()), tests), strict=True):
+            r = residuals(sel, obs, sigma)
+            r = sel[["test_id", "observable", "x"]].merge(r, on=["test_id", "observable", "x"], how="left")
+            cache[key] = r["weighted"].to_numpy(float)
+        return [cache[key] for key in keys]
+
+    def resid(x, purpose="point") -> np.ndarray:
+        return resid_many([x], [purpose])[0]
+
+    def jac(x, *_):
+        f0 = resid(x)
+        points, steps = [], []
+        for j in range(len(knobs)):
+            xh = np.array(x, float)
+            h = 1.0 if xh[j] + 1.0 <= hi[j] else -1.0
+            xh[j] += h
+            points.append(xh)
+            steps.append(h)
+        # the knobs' points together: all their runs on the executor at once
+        shifted = resid_many(points, [f"jacobian {k.name}" for k in knobs])
+        J = np.empty((len(f0), len(knobs)))
+        for j in range(len(knobs)):
+            J[:, j] = (shifted[j] - f0) / steps[j]
+        return J
+
+    x0 = np.zeros(len(knobs))
+    evaluations0 = ev.evaluations
+    before = criteria(resid(x0), k_before)
+    sol = least_squares(resid, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0, xtol=2e-2, ftol=1e-3,
+                        max_nfev=max_evals)
+    after = criteria(resid(sol.x), k_after)
+    new = vals(sol.x)
+    se = [math.nan] * len(knobs)
+    try:
+        J = jac(sol.x)
+        cov = np.linalg.inv(J.T @ J) * after["SSR"] / max(after["n"] - len(knobs), 1)
+        se = [float(math.sqrt(max(cov[j, j], 0.0))) * k.step for j, k in enumerate(knobs)]
+    except np.linalg.LinAlgError:
+        pass
+    row = {"step": step.name, "knobs": ", ".join(step.knobs), "observables": ", ".join(step.observables),
+           "n": after["n"], "rms_before": before["rms"], "rms_after": after["rms"], "AIC_before": before["AIC"],
+           "AIC_after": after["AIC"], "BIC_before": before["BIC"], "BIC_after": after["BIC"],
+           "evaluations": ev.evaluations - evaluations0, "nfev": int(sol.nfev), "status": sol.message,
+           "values": ", ".join(f"{k.name} = {_fmt(new[k.name])}" + (f" (± {_fmt(s)}{' in ln' if k.log else ''})"
+                                                                    if np.isfinite(s) else "")
+                               for k, s in zip(knobs, se, strict=True))}
+    return new, row
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def calibrate(ev: Evaluator, measured: pd.DataFrame, values: dict, steps: list[Step], sigma=None,
+              max_evals: int = 12, on_step=None) -> Calibration:
+    """Run the steps in turn from ``values`` (see the module text); ``on_step(row)`` after each. A step's
+    ``evaluations`` are the points it ran every test at (its Jacobians and standard errors included),
+    ``nfev`` the least-squares function evaluations that ``max_evals`` bounds."""
+    for step in steps:
+        missing = [n for n in step.knobs if n not in values]
+        if missing:
+            raise CalibrationError(f"step {step.name}: no start value for {', '.join(missing)}")
+    rows = []
+    fitted: set[str] = set()
+    start_obs = ev.observe(values, "start")  # the same runs as the first step's start
+    # with several specimens per test the residuals are scaled by the ensemble's own scatter, taken
+    # once at the start and kept (a scale that moved with the knobs would move the minimum); a scale
+    # given (--sigma) stays
+    sigma = ensemble_sigma(start_obs, ev.settings.specimens) | dict(sigma or {})
+    start = residuals(measured, start_obs, sigma)
+    for step in steps:
+        values, row = _fit_step(ev, measured, values, step, sigma, max_evals, len(fitted),
+                                len(fitted | set(step.knobs)))
+        fitted |= set(step.knobs)
+        rows.append(row)
+        if on_step:
+            on_step(row)
+    final = residuals(measured, ev.observe(values, "final"), sigma)
+    return Calibration(values, pd.DataFrame(rows), final, start,
+                       {k: v[1] for k, v in SIGMA.items()} | dict(sigma or {}))

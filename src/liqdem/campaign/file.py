@@ -1,0 +1,411 @@
+"""The campaign file (paper, section 3): its tables, their validation, and the runs it asks for.
+
+A campaign TOML has three tables: ``[campaign]`` (the grid, specimens per condition, master seed,
+particles, loading frequency, cycle cap), ``[grading]`` (the mean curve and its randomisation) and
+``[base]`` (any liqdem configuration, as sections ``[base.sample]`` ... or dotted keys). Every key
+is validated as :mod:`liqdem.config` does; unknown keys are refused with a suggestion.
+
+Run k of condition (pressure i, strain amplitude j) gets the seed drawn from
+``SeedSequence(master, spawn_key=(i, j, k))`` (the same child as
+``SeedSequence(master).spawn(.)[i].spawn(.)[j].spawn(.)[k]``), so its seed does not depend on the
+worker count, the order the runs are executed in, or the number of specimens asked for. The seed
+decides everything random about the run: the grading curve (from ``SeedSequence(seed).spawn(1)``)
+and the specimen's radii and positions (``sample.seed``). Run ids derive from the inputs:
+``p100-e0.22-k007`` is specimen 7 of 100 kPa and 0.22 %.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..config import SECTIONS, ConfigError, check_value, from_dict, suggest
+from ..psd import Grading, GradingError, ottawa_f65, ottawa_f65_cov, random_grading, read_grading
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+CAMPAIGN_FILE = "campaign.toml"
+RUNS_DIR = "runs"
+SPECIMEN_DIR = "specimen"
+GRADING_FILE = "grading.csv"
+
+# keys of the liqdem configuration that the campaign sets per run
+CONTROLLED = {
+    ("sample", "pressure_kPa"): "campaign.pressures_kPa",
+    ("sample", "seed"): "campaign.seed (each run gets its own)",
+    ("sample", "grading"): "the [grading] table",
+    ("cyclic", "strain_pct"): "campaign.strains_pct",
+}
+# campaign keys that stand for a key of the base configuration
+SHARED = {"particles": ("sample", "particles"), "frequency_Hz": ("cyclic", "frequency_Hz"),
+          "max_cycles": ("cyclic", "max_cycles")}
+
+
+class CampaignError(ConfigError):
+    """A bad campaign: the message names the key, the value and what is allowed."""
+
+
+def _key(name: str, kind: str, help: str, lo=None, hi=None, lo_open=False, choices=None, many=False,
+         required=False, default=None):
+    return SimpleNamespace(name=name, type=kind, help=help, many=many, required=required, default=default,
+                           metadata={"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices})
+
+
+CAMPAIGN_KEYS = {k.name: k for k in (
+    _key("name", "str", "a label (default: the file's name)"),
+    _key("pressures_kPa", "float", "confining pressures", 0, None, True, many=True, required=True),
+    _key("strains_pct", "float", "axial strain amplitudes", 0, 20, True, many=True, required=True),
+    _key("specimens", "int", "specimens per condition, or a list with one count per strain amplitude",
+         1, 1_000_000, many=True, required=True),
+    _key("seed", "int", "master seed of the per-run seeds", 0, None, default=1),
+    _key("particles", "int", "spheres per specimen (sample.particles)", 2, 10_000_000),
+    _key("frequency_Hz", "float", "loading frequency (cyclic.frequency_Hz)", 0, None, True),
+    _key("max_cycles", "int", "cycle cap: a run not liquefied by then is censored (cyclic.max_cycles)", 1, None),
+)}
+GRADING_KEYS = {k.name: k for k in (
+    _key("random", "bool", "a random curve per specimen (false: every specimen on the mean curve)", default=True),
+    _key("curve", "str", "mean curve: 'ottawa-f65' or a CSV (diameter_mm, passing_pct, cov)",
+         default="ottawa-f65"),
+    _key("cov_scale", "float", "factor on the COV of every sieve", 0, None, default=1.0),
+    _key("diameters_mm", "float", "sieves of an inline mean curve (with passing_pct and cov)", 0, None, True,
+         many=True),
+    _key("passing_pct", "float", "percent passing of an inline mean curve", 0, 100, many=True),
+    _key("cov", "float", "COV of percent passing at each sieve of an inline curve", 0, None, many=True),
+)}
+TABLES = ("campaign", "grading", "base")
+EXAMPLES = {"pressures_kPa": "[100]", "strains_pct": "[0.07, 0.1, 0.22]", "specimens": "10"}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a campaign: a specimen at a condition."""
+
+    run_id: str
+    p_index: int
+    e_index: int
+    index: int
+    pressure_kPa: float
+    strain_pct: float
+    seed: int
+
+
+def run_seed(master: int, p_index: int, e_index: int, index: int) -> int:
+    """The seed of run ``index`` of condition (``p_index``, ``e_index``): a 63-bit integer."""
+    ss = np.random.SeedSequence(master, spawn_key=(p_index, e_index, index))
+    return int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+
+def grading_rng(seed: int) -> np.random.Generator:
+    """The generator of a run's random grading (independent of the specimen's own draw)."""
+    return np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+
+
+def run_id(pressure_kPa: float, strain_pct: float, index: int, width: int = 3) -> str:
+    return f"p{pressure_kPa:g}-e{strain_pct:g}-k{index:0{width}d}"
+
+
+@dataclass
+class Campaign:
+    """A validated campaign (see :mod:`liqdem.campaign`)."""
+
+    name: str
+    pressures_kPa: tuple[float, ...]
+    strains_pct: tuple[float, ...]
+    specimens: tuple[int, ...]  # one count per strain amplitude
+    seed: int
+    particles: int
+    frequency_Hz: float
+    max_cycles: int
+    random: bool
+    curve_name: str
+    cov_scale: float
+    curve: Grading
+    cov: np.ndarray
+    base: dict = field(default_factory=dict)  # a full liqdem configuration (controlled keys at defaults)
+
+    # --- the grid ------------------------------------------------------------------------------
+    def conditions(self) -> list[tuple[float, float]]:
+        return [(p, e) for p in self.pressures_kPa for e in self.strains_pct]
+
+    def runs(self) -> list[RunSpec]:
+        width = max(3, len(str(max(self.specimens) - 1)))
+        out = []
+        for i, p in enumerate(self.pressures_kPa):
+            for j, e in enumerate(self.strains_pct):
+                for k in range(self.specimens[j]):
+                    out.append(RunSpec(run_id(p, e, k, width), i, j, k, p, e, run_seed(self.seed, i, j, k)))
+        return out
+
+    @property
+    def total(self) -> int:
+        return len(self.pressures_kPa) * sum(self.specimens)
+
+    def grading_of(self, spec: RunSpec) -> Grading:
+        """The run's grading: a random curve from its seed, or the mean curve."""
+        if not self.random:
+            return self.curve
+        return random_grading(grading_rng(spec.seed), self.curve, self.cov, self.cov_scale,
+                              name=f"grading of {spec.run_id}")
+
+    def run_config(self, spec: RunSpec, grading: str) -> dict:
+        """The full liqdem configuration of one run (``grading``: the curve's file or name)."""
+        d = copy.deepcopy(self.base)
+        d["sample"].update(pressure_kPa=spec.pressure_kPa, seed=spec.seed, particles=self.particles,
+                           grading=grading)
+        d["cyclic"].update(strain_pct=spec.strain_pct, frequency_Hz=self.frequency_Hz,
+                           max_cycles=self.max_cycles)
+        return d
+
+    def job(self, spec: RunSpec, out: Path) -> dict:
+        """What a worker needs to execute one run (plain data: it travels to other processes)."""
+        path = out / RUNS_DIR / spec.run_id
+        if self.random or self.curve_name != "ottawa-f65":
+            g = self.grading_of(spec)
+            grading = {"diameter_mm": g.diameters_mm.tolist(), "passing_pct": g.passing_pct.tolist()}
+            name = str(path / GRADING_FILE)
+        else:
+            grading, name = None, "ottawa-f65"
+        return {"run_id": spec.run_id, "path": str(path), "config": self.run_config(spec, name),
+                "grading": grading}
+
+    # --- the resolved form -----------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        base = copy.deepcopy(self.base)
+        for section, key in CONTROLLED:
+            base[section].pop(key, None)
+        for section, key in SHARED.values():
+            base[section].pop(key, None)
+        return {
+            "campaign": {"name": self.name, "pressures_kPa": list(self.pressures_kPa),
+                         "strains_pct": list(self.strains_pct), "specimens": list(self.specimens),
+                         "seed": self.seed, "particles": self.particles, "frequency_Hz": self.frequency_Hz,
+                         "max_cycles": self.max_cycles},
+            "grading": {"random": self.random, "curve": self.curve_name, "cov_scale": self.cov_scale,
+                        "diameters_mm": self.curve.diameters_mm.tolist(),
+                        "passing_pct": self.curve.passing_pct.tolist(), "cov": self.cov.tolist()},
+            "base": base,
+        }
+
+    def max_inertial_number(self) -> float:
+        """The largest inertial number of the grid (fastest strain rate, lowest pressure) at the
+        mean curve's D50."""
+        from ..dem import inertial_number
+
+        rate = max(self.strains_pct) / 100.0 * 2.0 * math.pi * self.frequency_Hz
+        d50 = self.curve.statistics()["D50_mm"] * 1e-3
+        return inertial_number(rate, d50, self.base["material"]["density_kg_m3"], min(self.pressures_kPa) * 1e3)
+
+
+# --- reading a campaign ---------------------------------------------------------------------------
+
+def _value(table: str, spec, value):
+    if spec.type == "bool":
+        return check_value(table, spec, value)
+    if not spec.many:
+        return check_value(table, spec, value)
+    values = value if isinstance(value, list) else [value]
+    if not values:
+        raise CampaignError(f"{table}.{spec.name} = []: needs at least one value")
+    out = []
+    for k, v in enumerate(values):
+        item = SimpleNamespace(name=f"{spec.name}[{k}]", type=spec.type, metadata=spec.metadata)
+        out.append(check_value(table, item, v))
+    return out
+
+
+def _table(data: dict, table: str, keys: dict) -> dict:
+    given = data.get(table, {})
+    if not isinstance(given, dict):
+        raise CampaignError(f"[{table}] must be a table")
+    for key in given:
+        if key not in keys:
+            raise CampaignError(f"unknown key {table}.{key}{suggest(key, keys)}; keys of [{table}]: "
+                                f"{', '.join(keys)}")
+    values = {}
+    for key, spec in keys.items():
+        if key in given:
+            values[key] = _value(table, spec, given[key])
+        elif spec.required:
+            raise CampaignError(f"{table}.{key}: missing; {spec.help}, e.g. {key} = {EXAMPLES.get(key, 10)}")
+        else:
+            values[key] = spec.default
+    return values
+
+
+def _base(given: Any) -> dict:
+    """The base liqdem configuration: sections and/or dotted keys, validated by config.from_dict."""
+    if given is None:
+        given = {}
+    if not isinstance(given, dict):
+        raise CampaignError("[base] must be a table of liqdem configuration sections ([base.sample], ...)")
+    data: dict = {}
+    for key, value in given.items():
+        if isinstance(value, dict):
+            data.setdefault(key, {}).update(value)
+        elif "." in key:
+            section, sub = key.split(".", 1)
+            data.setdefault(section, {})[sub] = value
+        else:
+            raise CampaignError(f"base.{key} = {value!r}: expected a section table ([base.sample], [base.cyclic], "
+                                f"...) or a dotted key such as \"sample.void_ratio\"; sections: {', '.join(SECTIONS)}")
+    for (section, key), where in CONTROLLED.items():
+        if key in (data.get(section) or {}):
+            raise CampaignError(f"base.{section}.{key}: set by the campaign, per run; use {where}")
+    try:
+        return from_dict(data).to_dict()
+    except ConfigError as exc:
+        raise CampaignError(f"[base] {exc}") from None
+
+
+def _mean_curve(g: dict, root: Path) -> tuple[str, Grading, np.ndarray]:
+    inline = [k for k in ("diameters_mm", "passing_pct", "cov") if g[k] is not None]
+    name = g["curve"]
+    try:
+        if inline:
+            if len(inline) < 3:
+                missing = sorted({"diameters_mm", "passing_pct", "cov"} - set(inline))
+                raise CampaignError(f"grading.{inline[0]}: an inline curve needs diameters_mm, passing_pct and cov "
+                                    f"(missing {', '.join(missing)})")
+            curve = Grading(np.array(g["diameters_mm"]), np.array(g["passing_pct"]), name=name)
+            cov = np.array(g["cov"], dtype=float)
+        elif name == "ottawa-f65":
+            curve, cov = ottawa_f65(), ottawa_f65_cov()
+        else:
+            path = Path(name) if Path(name).is_absolute() else root / name
+            if not path.exists():
+                raise CampaignError(f"grading.curve = {name!r}: not 'ottawa-f65' and no such file ({path})")
+            curve = read_grading(path, name=name)
+            table = pd.read_csv(path, comment="#")
+            if "cov" in table.columns:
+                cov = table["cov"].to_numpy(dtype=float)
+            elif not g["random"] or g["cov_scale"] == 0:
+                cov = np.zeros(curve.passing_pct.size)
+            else:
+                raise CampaignError(f"grading.curve = {name!r}: has no cov column; a random grading needs the COV "
+                                    f"of each sieve (or set grading.random = false)")
+    except GradingError as exc:
+        raise CampaignError(f"grading.curve: {exc}") from None
+    if cov.shape != curve.passing_pct.shape:
+        raise CampaignError(f"grading.cov: {cov.size} values for {curve.passing_pct.size} sieves; allowed: one per "
+                            f"sieve")
+    return name, curve, cov
+
+
+def campaign_from_dict(data: dict, name: str = "campaign", root: str | Path = ".", check: bool = True) -> Campaign:
+    """Validate a campaign (as read from TOML); relative file names are read from ``root``."""
+    if not isinstance(data, dict):
+        raise CampaignError("a campaign must be a table with [campaign], [grading] and [base]")
+    data = dict(data)
+    if data.get("grading") is False or data.get("grading") is True:
+        data["grading"] = {"random": data["grading"]}
+    for key in data:
+        if key not in TABLES:
+            raise CampaignError(f"unknown section [{key}]{suggest(key, TABLES)}; sections: {', '.join(TABLES)}")
+    c = _table(data, "campaign", CAMPAIGN_KEYS)
+    g = _table(data, "grading", GRADING_KEYS)
+    base = _base(data.get("base"))
+    for key, (section, sub) in SHARED.items():
+        given_base = sub in ((data.get("base") or {}).get(section) or {}) or \
+            f"{section}.{sub}" in (data.get("base") or {})
+        if c[key] is not None and given_base:
+            raise CampaignError(f"campaign.{key} and base.{section}.{sub} both given; set it in one place")
+        if c[key] is None:
+            c[key] = base[section][sub]
+    for key in ("pressures_kPa", "strains_pct"):
+        seen = c[key]
+        if len(set(seen)) != len(seen):
+            raise CampaignError(f"campaign.{key} = {seen}: each value once")
+        if len({f"{v:g}" for v in seen}) != len(seen):
+            raise CampaignError(f"campaign.{key} = {seen}: values must differ in their first 6 digits (run ids)")
+    counts = c["specimens"]
+    if len(counts) == 1:
+        counts = counts * len(c["strains_pct"])
+    elif len(counts) != len(c["strains_pct"]):
+        raise CampaignError(f"campaign.specimens = {c['specimens']}: one count, or one per strain amplitude "
+                            f"({len(c['strains_pct'])} amplitudes)")
+    curve_name, curve, cov = _mean_curve(g, Path(root))
+    camp = Campaign(name=c["name"] or name, pressures_kPa=tuple(c["pressures_kPa"]),
+                    strains_pct=tuple(c["strains_pct"]), specimens=tuple(counts), seed=c["seed"],
+                    particles=c["particles"], frequency_Hz=c["frequency_Hz"], max_cycles=c["max_cycles"],
+                    random=g["random"], curve_name=curve_name, cov_scale=g["cov_scale"], curve=curve, cov=cov,
+                    base=base)
+    # a COV too large for monotone curves, a gas cell too small: refused before anything is written
+    try:
+        random_grading(np.random.default_rng(0), curve, cov, camp.cov_scale,
+                       name=f"grading.cov_scale = {camp.cov_scale:g}")
+    except GradingError as exc:
+        raise CampaignError(str(exc)) from None
+    first = camp.runs()[0]
+    if check:
+        _check_specimen(camp, first)
+    return camp
+
+
+def _check_specimen(camp: Campaign, spec: RunSpec) -> None:
+    import tempfile
+
+    from ..protocols.prepare import draw_specimen
+    from ..store import write_csv
+
+    g = camp.grading_of(spec)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / GRADING_FILE
+        write_csv(path, pd.DataFrame({"diameter_mm": g.diameters_mm, "passing_pct": g.passing_pct}))
+        cfg = from_dict(camp.run_config(spec, str(path)))
+        try:
+            draw_specimen(cfg)
+        except ConfigError as exc:
+            raise CampaignError(f"[base] {exc}") from None
+
+
+def read_toml(path: str | Path) -> dict:
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise CampaignError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise CampaignError(f"{p}: is a folder without {CAMPAIGN_FILE}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignError(f"{p}: not valid TOML ({exc})") from None
+
+
+def load_campaign_file(path: str | Path, check: bool = True) -> Campaign:
+    """A campaign from its TOML file (or a campaign folder's ``campaign.toml``); ``check``: also
+    draw the first specimen to refuse a gas cell that cannot hold it."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / CAMPAIGN_FILE
+    name = p.parent.name if p.name == CAMPAIGN_FILE else p.stem
+    data = read_toml(p)
+    try:
+        return campaign_from_dict(data, name=name, root=p.parent, check=check)
+    except ConfigError as exc:
+        raise CampaignError(f"{p}: {exc}") from None
+
+
+def campaign_files(path: str | Path) -> list[Path]:
+    """The campaign(s) of CONFIG_OR_FOLDER: one TOML, a campaign folder, or a folder of TOMLs."""
+    p = Path(path)
+    if p.is_file():
+        return [p]
+    if p.is_dir():
+        if (p / CAMPAIGN_FILE).exists():
+            return [p / CAMPAIGN_FILE]
+        files = sorted(p.glob("*.toml"))
+        if not files:
+            raise CampaignError(f"{p}: a folder with no {CAMPAIGN_FILE} and no *.toml campaign files")
+        return files
+    raise CampaignError(f"{p}: no such file or folder")
