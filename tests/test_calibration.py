@@ -279,6 +279,6 @@ def test_a_cap_suggested_below_zero_is_no_cap():
     from liqdem import effects as fx
 
     cap = fx.get("twisting-limit").params[0]
-    assert K._physical(0.3, cap) and not K._physical(-0.5, cap)
+    assert K.is_physical(0.3, cap) and not K.is_physical(-0.5, cap)
     alpha = fx.get("hertz").params[0]
-    assert K._physical(0.4, alpha) and not K._physical(-0.1, alpha) and not K._physical(1.2, alpha)
+    assert K.is_physical(0.4, alpha) and not K.is_physical(-0.1, alpha) and not K.is_physical(1.2, alpha)

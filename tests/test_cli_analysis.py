@@ -175,7 +175,7 @@ def test_help_of_every_command():
 
 def test_models_of_the_cli_are_the_library_models():
     from liqdem.analysis.regression import MODELS
-    from liqdem.cli_analysis import MODEL_NAMES
+    from liqdem.cli.common import MODEL_NAMES
 
     assert tuple(MODELS) == MODEL_NAMES
 

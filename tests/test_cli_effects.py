@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from liqdem import effects as fx
-from liqdem.cli_effects import effect_overrides, effect_sets
 from liqdem.config import load, parse_set
-from liqdem.effects import EffectError, at_level, get
+from liqdem.effects import EffectError, at_level, effect_overrides, effect_sets, get
 
 NAMES = ("hertz", "k0-fabric", "saturation", "rolling", "twisting", "twisting-limit", "restitution")
 IN_THE_PAPERS_MODEL = ("rolling", "twisting")
@@ -15,25 +13,10 @@ IN_THE_PAPERS_MODEL = ("rolling", "twisting")
 
 @pytest.fixture(autouse=True, scope="module")
 def dem_effects():
-    """liqdem.dem_effects, registered for these tests. Where this module's import is the one that
-    registered them (liqdem.effects does not import them itself yet), the registry is put back as
-    it was afterwards, for the test modules that expect the regression-level effects only."""
-    import sys
+    """liqdem.effects.dem, the DEM-level effects (liqdem.effects registers every level on import)."""
+    import liqdem.effects.dem as module
 
-    ours = "liqdem.dem_effects" not in sys.modules
-    before, aliases = dict(fx.REGISTRY), dict(fx._ALIASES)
-    import liqdem.dem_effects as module
-
-    yield module
-    if ours:
-        fx.REGISTRY.clear()
-        fx.REGISTRY.update(before)
-        fx._ALIASES.clear()
-        fx._ALIASES.update(aliases)
-        del sys.modules["liqdem.dem_effects"]  # a later import registers them again
-        import liqdem
-
-        delattr(liqdem, "dem_effects")
+    return module
 
 
 def test_the_dem_effects_are_registered():

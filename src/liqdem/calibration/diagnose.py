@@ -46,7 +46,7 @@ class DemDiagnosis:
 def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[str], candidates: list,
                  dose_fraction: float = 0.5, alpha: float = 0.01, sigma=None) -> DemDiagnosis:
     """Rank the candidate effects by the score test on finite-difference sensitivities of real runs."""
-    from ..analysis.compare import lm_scores
+    from ..analysis.equations import lm_scores
     from ..effects import values_in
 
     if not 0 < alpha < 1:
