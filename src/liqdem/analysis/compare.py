@@ -54,7 +54,7 @@ import pandas as pd
 
 from .equations import Equation, equations, lm_scores, ols, rms
 from .model import FatigueModel, ModelError
-from .observables import CONDITIONS, OBSERVABLES, CompareError, measured_theta, with_theta
+from .observables import CONDITIONS, OBSERVABLES, CompareError, backbone_figures, measured_theta, with_theta
 
 ALPHA = 0.01
 COND_TEXT = {"p0_kPa": "p0", "strain_amp_pct": "eps", "e0": "e0", "D80_mm": "D80", "CC_pct": "CC", "Cu": "Cu"}
@@ -66,22 +66,6 @@ __all__ = [
     "Equation", "RefitReport", "add_effects", "breakdown", "compare", "diagnose", "equations", "explain",
     "lm_scores", "measured_theta", "verdict",
 ]
-
-
-# --- observables of the measurements ---------------------------------------------------------------
-
-def _backbone_figures(bb: pd.DataFrame) -> dict:
-    eps = bb["eps_zz_pct"].to_numpy(float)
-    q = bb["q_kPa"].to_numpy(float)
-    k = int(np.argmax(q))
-    peak = float(q[k])
-    sel = (q > 0) & (q <= 0.3 * peak) & (np.arange(len(q)) <= k) & (eps > 0)
-    e_ini = math.nan
-    if sel.sum() >= 2:
-        e_ini = float(np.polyfit(eps[sel] / 100.0, q[sel] / 1e3, 1)[0])
-    elif sel.sum() == 1:
-        e_ini = float(q[sel][0] / 1e3 / (eps[sel][0] / 100.0))
-    return {"q_peak_kPa": peak, "E_ini_MPa": e_ini}
 
 
 # --- compare ---------------------------------------------------------------------------------------
@@ -189,11 +173,11 @@ def compare(model: FatigueModel, meas, figures=None) -> CompareReport:
             not_compared.append("monotonic curves: the model has no backbone (compare with a monotonic run)")
         else:
             mb = model.backbone
-            mfig = _backbone_figures(mb)
+            mfig = backbone_figures(mb)
             for tid, bb in meas.backbones.items():
                 t = pd.DataFrame([{"test_id": tid, "N_U": np.nan,
                                    "p0_kPa": float(bb["p_kPa"].iloc[0]) if "p_kPa" in bb else np.nan}])
-                fig = _backbone_figures(bb)
+                fig = backbone_figures(bb)
                 for obs in ("q_peak_kPa", "E_ini_MPa"):
                     res.append(_rows(obs, t, [fig[obs]], [mfig[obs]]))
                 e = bb["eps_zz_pct"].to_numpy(float)

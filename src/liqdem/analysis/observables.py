@@ -1,5 +1,6 @@
 """The observables that compare a fatigue model with measurements, and what the measurements give
-of them beyond their files: theta of each cyclic time series (:func:`measured_theta`).
+of them beyond their files: theta of each cyclic time series (:func:`measured_theta`), the peak
+and the initial stiffness of a monotonic curve (:func:`backbone_figures`).
 
 :data:`OBSERVABLES`: name -> (words, how the error is taken, unit); :data:`CONDITIONS`: the
 condition variables every residual is reported against. Used by :mod:`liqdem.analysis.compare`,
@@ -60,3 +61,19 @@ def with_theta(meas, delta_f) -> pd.DataFrame:
     ok = th.loc[th["status"] == "fitted"]
     tests["theta"] = tests["test_id"].map(dict(zip(ok["test_id"], ok["theta"], strict=True))).astype(float)
     return tests
+
+
+def backbone_figures(bb: pd.DataFrame) -> dict:
+    """q_peak_kPa and E_ini_MPa of a monotonic curve: its peak q, and the slope of q against the axial
+    strain over the points up to 30 % of the peak (the secant to the one point where only one is)."""
+    eps = bb["eps_zz_pct"].to_numpy(float)
+    q = bb["q_kPa"].to_numpy(float)
+    k = int(np.argmax(q))
+    peak = float(q[k])
+    sel = (q > 0) & (q <= 0.3 * peak) & (np.arange(len(q)) <= k) & (eps > 0)
+    e_ini = math.nan
+    if sel.sum() >= 2:
+        e_ini = float(np.polyfit(eps[sel] / 100.0, q[sel] / 1e3, 1)[0])
+    elif sel.sum() == 1:
+        e_ini = float(q[sel][0] / 1e3 / (eps[sel][0] / 100.0))
+    return {"q_peak_kPa": peak, "E_ini_MPa": e_ini}
