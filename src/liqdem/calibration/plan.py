@@ -198,7 +198,7 @@ class PlanTest:
 def n_u_continuous(q_max, delta_f: float) -> float | None:
     """N_U interpolated linearly in q_max / q_max(1) between the last cycle above delta_f and the
     first at or below it (its ceiling is the integer N_U); None when no cycle reaches delta_f."""
-    from ..measurements import liquefaction_cycle
+    from ..cycles import liquefaction_cycle
 
     q = np.asarray(q_max, dtype=float)
     n = liquefaction_cycle(q, delta_f)

@@ -23,8 +23,9 @@ from collections.abc import Callable
 import numpy as np
 import pandas as pd
 
+from ..cycles import liquefaction_cycle
 from ..dem import System, inertial_number, shear_control
-from .triaxial import COL, CyclicTest, LaboratoryCriteria, liquefaction_cycle, strain_range
+from .triaxial import COL, CyclicTest, LaboratoryCriteria, strain_range
 
 SHEAR_CRITERIA = {  # name: (cycle column, config key of its limit)
     "single-amplitude": ("gamma_single_amplitude_pct", "shear_single_amplitude_pct"),
