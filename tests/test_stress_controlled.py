@@ -165,6 +165,18 @@ def test_strain_and_csr_together_are_refused(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.parametrize("extra", [["--strain", "0.5"], ["--csr", "0.3"], ["--simple-shear"], ["-o", "elsewhere"],
+                                   ["--set", "cyclic.frequency_Hz=1"]])
+def test_resume_refuses_options_it_would_ignore(tmp_path, extra):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "run.toml").write_text('kind = "cyclic"\nstatus = "interrupted"\n')
+    res = CliRunner().invoke(main, ["cyclic", "--resume", str(run), *extra])
+    assert res.exit_code == 2
+    assert f"--resume {run} with {extra[0]}" in res.output and "only --max-cycles may change" in res.output
+    assert (run / "run.toml").read_text() == 'kind = "cyclic"\nstatus = "interrupted"\n'
+
+
 def test_a_backbone_reference_is_refused_under_stress_control(tmp_path):
     res = CliRunner().invoke(main, ["cyclic", "--csr", "0.2", "--reference", str(tmp_path), "-o",
                                     str(tmp_path / "x")])

@@ -156,6 +156,14 @@ def cyclic(specimen, strain, csr, simple_shear, frequency, max_cycles, friction,
     from ..progress import Reporter
 
     if resume_dir:
+        given = {"SPECIMEN": specimen, "--strain": strain, "--csr": csr, "--simple-shear": simple_shear,
+                 "--frequency": frequency, "--friction": friction, "--reference": reference, "-o": output,
+                 "--config": config_file, "--set": sets or None, "--effect": effects or None,
+                 "--force": force or None}
+        ignored = [name for name, value in given.items() if value is not None]
+        if ignored:
+            raise BadInput(f"--resume {resume_dir} with {', '.join(ignored)}: a resumed run continues as it was "
+                           f"configured (its run.toml); only --max-cycles may change")
         with Reporter(_cyclic_progress, quiet=quiet) as rep:
             run = _guard(api.resume_cyclic, resume_dir, progress=rep, max_cycles=max_cycles)
     else:
