@@ -215,3 +215,17 @@ def test_triaxial_extension_drained_and_undrained(specimens, tmp_path):
         assert np.max(np.abs(obs[["sxx_kPa", "syy_kPa"]].to_numpy() / p0 - 1.0)) < 0.02
         np.testing.assert_allclose(obs["p_kPa"], p0 + obs["q_kPa"] / 3.0, atol=0.02 * p0)
         assert obs["q_kPa"].iloc[-1] < -20.0 and obs["eps_zz_pct"].iloc[-1] < -0.29
+
+
+@pytest.mark.slow
+def test_a_loading_faster_than_the_time_step_resolves_is_refused(specimens, tmp_path):
+    """A cycle (or a monotonic test) shorter than the states it records is no test: one line that
+    names the field, exit 2, no run directory (it ran one step and reported q = nan before)."""
+    spec = str(specimens[0])
+    for args, field in ((["cyclic", spec, "--frequency", "1e9"], "cyclic.frequency_Hz = 1e+09"),
+                        (["monotonic", spec, "--rate", "1e9"], "monotonic.rate_pct_s = 1e+09")):
+        out = tmp_path / args[0]
+        res = CliRunner().invoke(main, [*args, "-o", str(out), "-q"])
+        assert res.exit_code == 2, res.output
+        assert field in res.output and "allowed: <=" in res.output
+        assert not out.exists()

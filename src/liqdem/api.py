@@ -160,6 +160,17 @@ def _checkpoint(run: RunDir, test) -> None:
               skin=np.array(test.system.skin), **snap, **st)
 
 
+def _resolved(field: str, value: float, steps: float, needed: int, needed_field: str, what: str, dt: float,
+              limit) -> None:
+    """Refuse a loading too fast for the time step: ``what`` must last at least ``needed`` steps
+    (one per recorded state). ``limit(steps)`` is the largest value of ``field`` that does."""
+    from .config import ConfigError
+
+    if steps < needed:
+        raise ConfigError(f"{field} = {value:g}: {what} would last {steps:.3g} time steps of {dt:.3g} s, fewer than "
+                          f"the {needed} states it records ({needed_field}); allowed: <= {limit(needed):.3g}")
+
+
 def cyclic_test(system, cfg: Config):
     """The cyclic test ``cfg.cyclic`` describes on ``system``: triaxial or simple shear, strain-
     or stress-controlled."""
@@ -194,6 +205,9 @@ def cyclic(cfg: Config, specimen: str | Path | None, out: str | Path, force: boo
         specimen = cached_specimen(cfg, progress=progress, message=message).path
     q_ref, ref_note = _reference_q(reference, cfg.cyclic.strain_pct)
     system, spec_cfg = load_specimen(specimen, cfg)
+    _resolved("cyclic.frequency_Hz", cfg.cyclic.frequency_Hz, 1.0 / cfg.cyclic.frequency_Hz / system.dt,
+              cfg.cyclic.samples_per_cycle, "cyclic.samples_per_cycle", "a cycle", system.dt,
+              lambda steps: 1.0 / (steps * system.dt))
     test = cyclic_test(system, cfg)
     extra = {"specimen": str(Path(specimen)), "reference": ref_note}
     run = RunDir.create(out, "cyclic", cfg, force=force, extra=extra)
@@ -379,6 +393,8 @@ def monotonic(cfg: Config, specimen: str | Path, out: str | Path, force: bool = 
 
     system, _ = load_specimen(specimen, cfg)
     mc = cfg.monotonic
+    _resolved("monotonic.rate_pct_s", mc.rate_pct_s, mc.strain_pct / mc.rate_pct_s / system.dt, mc.samples,
+              "monotonic.samples", "the test", system.dt, lambda steps: mc.strain_pct / (steps * system.dt))
     test = MonotonicTest.from_config(system, cfg)
     run = RunDir.create(out, "monotonic", cfg, force=force, extra={"specimen": str(Path(specimen))})
     t_wall = time.perf_counter()
