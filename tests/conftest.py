@@ -125,3 +125,19 @@ def stored_energy(system: System) -> float:
 @pytest.fixture
 def rng():
     return np.random.default_rng(20240611)
+
+
+@pytest.fixture(scope="session")
+def specimens(tmp_path_factory):
+    """Three 200-particle specimens of the paper's sand at 100 kPa, e = 0.608 (seeds 1-3), for the
+    tests of the laboratory protocols; they assert what holds for any realization."""
+    from liqdem import api
+    from liqdem.config import load
+
+    root = tmp_path_factory.mktemp("specimens200")
+    out = []
+    for seed in (1, 2, 3):
+        path = root / f"s{seed}"
+        api.sample(load(None, {"sample.particles": 200, "sample.seed": seed}), path)
+        out.append(path)
+    return out

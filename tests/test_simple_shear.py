@@ -18,7 +18,6 @@ from click.testing import CliRunner
 from liqdem import api
 from liqdem.analysis.data import DataError, summarize_run
 from liqdem.cli import main
-from liqdem.config import load
 from liqdem.dem.engine import _shear_rate, shear_control
 from liqdem.protocols.simple_shear import SHEAR_CRITERIA, SimpleShearTest, StressSimpleShearTest
 
@@ -43,16 +42,6 @@ def test_the_shear_servo_by_hand():
         shear_control(omega, 0.0)
 
 
-@pytest.fixture(scope="module")
-def specimens(tmp_path_factory):
-    root = tmp_path_factory.mktemp("css")
-    out = []
-    for seed in (1, 2, 3):
-        path = root / f"s{seed}"
-        api.sample(load(None, {"sample.particles": 200, "sample.seed": seed}), path)
-        out.append(path)
-    return out
-
 
 @pytest.mark.slow
 def test_strain_controlled_shear_at_constant_volume(specimens):
@@ -76,9 +65,11 @@ def test_strain_controlled_shear_at_constant_volume(specimens):
 
 @pytest.mark.slow
 def test_stress_controlled_shear_tracks_tau_and_a_larger_csr_liquefies_sooner(specimens):
+    """Measured on seeds 1-3 here: N at 3 % single amplitude 20/19/15 at CSR 0.35 and 8/5/5 at 0.45
+    (CSR 0.25 stays censored at 25 cycles, so it would compare nothing)."""
     for spec in specimens:
         runs = {}
-        for csr in (0.25, 0.35):
+        for csr in (0.35, 0.45):
             system, _ = api.load_specimen(spec)
             test = StressSimpleShearTest(system, csr, FAST, 25, LIMITS, samples_per_cycle=100)
             test.run_cycle()
@@ -95,8 +86,8 @@ def test_stress_controlled_shear_tracks_tau_and_a_larger_csr_liquefies_sooner(sp
                     before = cyc[column].iloc[:n - 1].to_numpy()
                     assert cyc[column].iloc[n - 1] >= LIMITS[name] > before.max(initial=-1.0)
             runs[csr] = test.n_at("single-amplitude") or math.inf
-        assert runs[0.35] <= runs[0.25], (spec, runs)
-        assert runs[0.35] < math.inf, (spec, runs)
+        assert runs[0.45] <= runs[0.35], (spec, runs)
+        assert runs[0.45] < math.inf, (spec, runs)
 
 
 @pytest.mark.slow

@@ -71,19 +71,7 @@ def test_the_criteria_come_from_the_configuration():
         load(None, {"cyclic.csr": 0})
 
 
-# --- on a specimen ---------------------------------------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def specimens(tmp_path_factory):
-    """Three 200-particle specimens of the paper's sand at 100 kPa, e = 0.608 (seeds 1-3)."""
-    root = tmp_path_factory.mktemp("specs")
-    out = []
-    for seed in (1, 2, 3):
-        path = root / f"s{seed}"
-        api.sample(load(None, {"sample.particles": 200, "sample.seed": seed}), path)
-        out.append(path)
-    return out
+# --- on a specimen (the fixture `specimens` of conftest.py) ----------------------------------
 
 
 def _stress_test(specimen, csr, cycles, **kw):

@@ -160,17 +160,10 @@ def shear_control(omega, t0, gamma_amplitude=None, tau_amplitude=None, max_rate=
 
 
 @jit
-def _shear_rate(ctrl, sums, vol, t, dt):
-    """L_xz over the step from t."""
-    w = ctrl[C_OMEGA]
-    if ctrl[C_SHEAR_MODE] == SHEAR_STRAIN:
-        return ctrl[C_SHEAR_AMP] * math.cos(w * (t + 0.5 * dt - ctrl[C_T0]))
-    now = ctrl[C_SHEAR_AMP] * math.sin(w * (t - ctrl[C_T0]))
-    then = ctrl[C_SHEAR_AMP] * math.sin(w * (t + dt - ctrl[C_T0]))
-    tau = -0.5 * (sums[2] + sums[6]) / vol
-    stiff = (sums[9] + sums[11]) / (6.0 * vol)
-    maxr = ctrl[C_MAXRATE]
-    need = (then - now) + ctrl[C_GAIN] * (then - tau)
+def _servo_rate(need, stiff, dt, maxr):
+    """The strain rate (compression > 0) that changes a stress by ``need`` (Pa) over the step at
+    the affine stiffness ``stiff`` (Pa), capped at ``maxr`` in either direction; the cap, with the
+    sign of ``need``, where there is no stiffness. Every stress servo of the cell goes through it."""
     if stiff > 0.0:
         rate = need / (stiff * dt)
     else:
@@ -179,20 +172,31 @@ def _shear_rate(ctrl, sums, vol, t, dt):
 
 
 @jit
+def _tracking_need(ctrl, mean, amplitude, measured, t, dt):
+    """What a stress must change by over the step from t to follow ``mean + amplitude sin(OMEGA
+    (t - T0))``: the target's own change (feed-forward) plus GAIN times the error at the step's end."""
+    w = ctrl[C_OMEGA]
+    now = mean + amplitude * math.sin(w * (t - ctrl[C_T0]))
+    then = mean + amplitude * math.sin(w * (t + dt - ctrl[C_T0]))
+    return (then - now) + ctrl[C_GAIN] * (then - measured)
+
+
+@jit
+def _shear_rate(ctrl, sums, vol, t, dt):
+    """L_xz over the step from t."""
+    if ctrl[C_SHEAR_MODE] == SHEAR_STRAIN:
+        return ctrl[C_SHEAR_AMP] * math.cos(ctrl[C_OMEGA] * (t + 0.5 * dt - ctrl[C_T0]))
+    tau = -0.5 * (sums[2] + sums[6]) / vol
+    need = _tracking_need(ctrl, 0.0, ctrl[C_SHEAR_AMP], tau, t, dt)
+    return _servo_rate(need, (sums[9] + sums[11]) / (6.0 * vol), dt, ctrl[C_MAXRATE])
+
+
+@jit
 def _deviator_rate(ctrl, sums, vol, t, dt):
     """The axial strain rate (compression > 0) of a DEVIATOR axis over the step from t."""
-    w = ctrl[C_OMEGA]
-    now = ctrl[C_QMEAN] + ctrl[C_QAMP] * math.sin(w * (t - ctrl[C_T0]))
-    then = ctrl[C_QMEAN] + ctrl[C_QAMP] * math.sin(w * (t + dt - ctrl[C_T0]))
     q = (sums[8] - 0.5 * (sums[0] + sums[4])) / vol
-    stiff = sums[11] / vol
-    maxr = ctrl[C_MAXRATE]
-    need = (then - now) + ctrl[C_GAIN] * (then - q)
-    if stiff > 0.0:
-        rate = need / (stiff * dt)
-    else:
-        rate = maxr if need > 0.0 else -maxr
-    return min(max(rate, -maxr), maxr)
+    need = _tracking_need(ctrl, ctrl[C_QMEAN], ctrl[C_QAMP], q, t, dt)
+    return _servo_rate(need, sums[11] / vol, dt, ctrl[C_MAXRATE])
 
 
 @jit
@@ -223,14 +227,8 @@ def _control(L, ctrl, sums, vol, t, dt):
         elif mode == DEVIATOR:
             rate = _deviator_rate(ctrl, sums, vol, t, dt)
         else:
-            err = ctrl[C_TARGET + k] - sums[4 * k] / vol
-            stiff = sums[9 + k] / vol
-            maxr = ctrl[C_MAXRATE]
-            if stiff > 0.0:
-                rate = ctrl[C_GAIN] * err / (stiff * dt)
-            else:
-                rate = maxr if err > 0.0 else -maxr
-            rate = min(max(rate, -maxr), maxr)
+            need = ctrl[C_GAIN] * (ctrl[C_TARGET + k] - sums[4 * k] / vol)
+            rate = _servo_rate(need, sums[9 + k] / vol, dt, ctrl[C_MAXRATE])
         L[k, k] = -rate
         fixed += rate
     if nfluid > 0:

@@ -127,7 +127,7 @@ class StressSimpleShearTest(LaboratoryCriteria, SimpleShearTest):
     def from_config(cls, system: System, cfg) -> StressSimpleShearTest:
         c = cfg.cyclic
         return cls(system, c.csr, c.frequency_Hz, c.max_cycles,
-                   {name: getattr(c, key) for name, (_, key) in SHEAR_CRITERIA.items()}, criterion=c.criterion,
+                   cls.limits_of(c), criterion=c.criterion,
                    strain_limit_pct=c.strain_limit_pct, max_rate_strain_pct=c.max_rate_strain_pct,
                    servo_gain=cfg.numerics.servo_gain, samples_per_cycle=c.samples_per_cycle)
 

@@ -292,6 +292,11 @@ class LaboratoryCriteria:
     strain_limit: float
     max_cycles: int
 
+    @classmethod
+    def limits_of(cls, section) -> dict[str, float]:
+        """The limit of each criterion from a ``[cyclic]`` configuration section."""
+        return {name: getattr(section, key) for name, (_, key) in cls.criteria.items()}
+
     def _set_criteria(self, limits: dict[str, float], criterion: str, strain_limit_pct: float) -> None:
         if criterion not in self.criteria:
             raise ValueError(f"criterion {criterion!r}: allowed {', '.join(self.criteria)}")
@@ -355,7 +360,7 @@ class StressCyclicTest(LaboratoryCriteria, CyclicTest):
     def from_config(cls, system: System, cfg) -> StressCyclicTest:
         c = cfg.cyclic
         return cls(system, c.csr, c.frequency_Hz, c.max_cycles,
-                   {name: getattr(c, key) for name, (_, key) in CRITERIA.items()}, criterion=c.criterion,
+                   cls.limits_of(c), criterion=c.criterion,
                    strain_limit_pct=c.strain_limit_pct, max_rate_strain_pct=c.max_rate_strain_pct,
                    servo_gain=cfg.numerics.servo_gain, samples_per_cycle=c.samples_per_cycle,
                    fluid_compliance=fluid_compliance(c))
