@@ -245,8 +245,9 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(case, fresh, tmp_pat
 
 
 def test_regress_of_csr_levels_and_what_refuses_them(tmp_path):
-    """regress fits a table of stress-controlled runs in ln CSR and draws its CSR-N figure; fit-theta,
-    export-params and an eps model refuse it with one line."""
+    """regress fits a table of stress-controlled runs in ln CSR and draws its CSR-N figure; fit-theta
+    reads it (and fits nothing: a table has no cycles); export-params and an eps model refuse it with
+    one line."""
     rng = np.random.default_rng(5)
     rows = [{"run_id": f"r{k}", "p0_kPa": 100.0, "csr": c, "control": "stress",
              "N_U": max(1, round(math.exp(-3 * math.log(c) - 2 + rng.normal(0, 0.2)))), "censored": False}
@@ -263,7 +264,8 @@ def test_regress_of_csr_levels_and_what_refuses_them(tmp_path):
     assert sorted(p.name for p in data.iterdir()) == ["csr.csv"]
     assert_one_error_line(invoke(["regress", data / "csr.csv", "--model", "eps", "--no-figures"]), "--model eps",
                           "stress-controlled", "allowed csr")
-    assert_one_error_line(invoke(["fit-theta", data / "csr.csv", "--no-figures"]), "stress-controlled triaxial test")
+    res = ok(invoke(["fit-theta", data / "csr.csv", "--no-figures", "--format", "csv"]))  # no cycles tables
+    assert "15 no cycles table" in res.stderr and pd.read_csv(io.StringIO(res.stdout))["fitted"].sum() == 0
     assert_one_error_line(invoke(["export-params", data / "csr.csv", "-o", tmp_path / "p.toml"]),
                           "stress-controlled triaxial test")
 

@@ -86,7 +86,8 @@ def test_a_folder_mixing_drained_and_undrained_runs_is_refused(runs, tmp_path):
 
 def test_curves_are_compared_with_runs_of_their_direction(runs, tmp_path):
     """An extension curve (its strain falling) is compared with extension runs, in magnitude: a run's
-    own curve has no error; against compression runs it is not compared, and the reason is said."""
+    own curve has no error; against compression runs it is not compared, and the reason is said; a
+    folder of runs of both directions meets each curve with the runs of its own."""
     res = CliRunner().invoke(main, ["monotonic", str(runs / "s100"), "--drained", "--extension", "--strain", "1.0",
                                     "--rate", "0.05", "-o", str(tmp_path / "ext" / "e100"), "-q", "--no-figures"])
     assert res.exit_code == 0, res.output
@@ -101,9 +102,21 @@ def test_curves_are_compared_with_runs_of_their_direction(runs, tmp_path):
     table = pd.read_csv(pd.io.common.StringIO(res.stdout))
     assert set(table["test_id"]) == {"E100"} and set(table["observable"]) == {"q_peak_kPa", "E_ini_MPa"}
     assert (table["measured"] > 0).all() and table["error"].abs().max() == pytest.approx(0.0, abs=1e-12)
-    assert "monotonic curve TC-e0.604-100: a compression, the model's backbone is an extension" in res.stderr
+    assert "monotonic curve TC-e0.604-100: no compression run among the model's" in res.stderr
     res = CliRunner().invoke(main, ["compare", str(runs / "model"), "builtin:leap2015:e0=0.604,p0_kPa=100",
                                     "--per-test", "--format", "csv", "--no-figures"])
     assert res.exit_code == 0, res.output
     assert set(pd.read_csv(pd.io.common.StringIO(res.stdout))["test_id"]) == {"TC-e0.604-100"}
-    assert "monotonic curve TE-e0.604-100: an extension, the model's backbone is a compression" in res.stderr
+    assert "monotonic curve TE-e0.604-100: no extension run among the model's" in res.stderr
+    # one folder of both directions: each curve meets the run of its own direction
+    import shutil
+
+    both = tmp_path / "both"
+    shutil.copytree(runs / "model", both)
+    shutil.copytree(tmp_path / "ext" / "e100", both / "e100")
+    res = CliRunner().invoke(main, ["compare", str(both), str(own), str(_measured_from(runs, tmp_path)), "--per-test",
+                                    "--format", "csv", "--no-figures"])
+    assert res.exit_code == 0, res.output
+    peaks = pd.read_csv(pd.io.common.StringIO(res.stdout)).query("observable == 'q_peak_kPa'").set_index("test_id")
+    assert set(peaks.index) == {"E100", "T100", "T200"}
+    assert peaks["error"].abs().max() == pytest.approx(0.0, abs=1e-12)  # each the run's own curve

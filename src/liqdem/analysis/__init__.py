@@ -14,7 +14,15 @@ from pathlib import Path
 
 import pandas as pd
 
-from .data import DataError, decided, load_campaign, read_cycles, strain_controlled, summarize_run
+from .data import (
+    DataError,
+    decided,
+    load_campaign,
+    read_cycles,
+    strain_controlled,
+    stress_controlled,
+    summarize_run,
+)
 from .degradation import (
     DELTA_F,
     ThetaFit,
@@ -72,8 +80,18 @@ class RegressionReport:
 
 def fit_theta_campaign(path, delta_f: float = DELTA_F, min_cycles: int = 2,
                        figures: str | Path | None = None) -> ThetaReport:
-    """theta per run and per condition of a campaign (Tables 5–6), with Figs. 7–8 if ``figures``."""
-    table = load_campaign(path)
+    """theta per run and per condition of a campaign (Tables 5–6), with Figs. 7–8 if ``figures``.
+
+    Strain-controlled triaxial runs are fitted on their strength degradation index delta_s (eq. 4 with
+    ``delta_f``), a campaign of stress-controlled runs (CSR levels, triaxial or simple shear) on their
+    stiffness degradation index delta_N = DA_1 / DA_N with each run's own delta_f
+    (:mod:`liqdem.analysis.degradation`); one folder holds one kind."""
+    table = load_campaign(path, loading="any")
+    if (decided(table)["control"] == "stress").any():
+        stress_controlled(table, path, "theta statistics group by one loading level: a folder of "
+                                       "stress-controlled runs (CSR levels) or of strain-controlled triaxial runs")
+    else:
+        strain_controlled(table, path)
     runs = fit_runs(table, delta_f=delta_f, min_cycles=min_cycles)
     report = ThetaReport(table, runs, theta_statistics(runs))
     if figures is not None and runs["status"].isin(["fitted", "at bound"]).any():

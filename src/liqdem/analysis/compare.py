@@ -187,11 +187,12 @@ def compare(model: FatigueModel, meas, figures=None) -> CompareReport:
                 p0 = (float(bb["p0_kPa"].iloc[0]) if "p0_kPa" in bb else
                       float(bb["p_kPa"].iloc[0]) if "p_kPa" in bb else np.nan)
                 e0 = float(bb["e0"].iloc[0]) if "e0" in bb else None
-                mb, why = model.backbone_for(p0 if np.isfinite(p0) else None, e0)
+                ext = _falls(bb)
+                mb, why = model.backbone_for(p0 if np.isfinite(p0) else None, e0, extension=ext)
                 if mb is None:
                     not_compared.append(f"monotonic curve {tid}: {why}")
                     continue
-                ext, model_ext = _falls(bb), _falls(mb)
+                model_ext = _falls(mb)
                 if ext != model_ext:
                     way = {True: "an extension", False: "a compression"}
                     not_compared.append(f"monotonic curve {tid}: {way[ext]}, the model's backbone is {way[model_ext]}")

@@ -269,6 +269,14 @@ def strain_controlled(table: pd.DataFrame, source) -> pd.DataFrame:
                          "of CSR levels: liqdem regress fits its CSR-N law, liqdem compare it against CSR-N points)")
 
 
+def stress_controlled(table: pd.DataFrame, source,
+                      expected: str = "expected stress-controlled runs (cyclic.control = \"stress\", a campaign "
+                                      "of csr levels)") -> pd.DataFrame:
+    """``table`` if every run in it is stress-controlled (a CSR level, triaxial or simple shear), else a
+    DataError naming the first that is not, ending with ``expected``."""
+    return _refuse_other(table, source, lambda r: r["control"] != "stress", expected)
+
+
 def load_campaign(path: str | Path, loading: str = "strain") -> pd.DataFrame:
     """The summary table of a campaign folder, a single cyclic run directory, or a summary CSV.
 
@@ -307,8 +315,7 @@ def load_campaign(path: str | Path, loading: str = "strain") -> pd.DataFrame:
     if loading == "strain":
         strain_controlled(table, p)
     elif loading == "stress":
-        _refuse_other(table, p, lambda r: r["control"] != "stress",
-                      "expected stress-controlled runs (cyclic.control = \"stress\", a campaign of csr levels)")
+        stress_controlled(table, p)
     table.attrs["source"] = str(p)
     return table
 

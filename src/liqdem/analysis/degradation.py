@@ -12,6 +12,19 @@ by Miner's rule, D = sum_i 1 / N_U(eps_i) over the cycles done.
 theta is fitted per test by bounded least squares on the points (N_c / N_U, delta_s(N_c)) for
 N_c = 1 .. N_U (the cycles of ``cycles.csv``), with the standard error of the Gauss–Newton
 covariance s^2 (J^T J)^-1, s^2 = SSR / (n - 1).
+
+A stress-controlled test (CSR–N) holds its stress amplitude, so its strength does not degrade; its
+stiffness does. Its degradation index is the stiffness degradation index of Idriss et al. (1978),
+
+    delta_N = E_sec,N / E_sec,1 = DA_1 / DA_N,
+
+the secant modulus of cycle N over that of the first, at a constant stress amplitude the ratio of
+their double-amplitude strains (axial for triaxial, shear for simple shear). The same law is fitted
+to it (:func:`fit_theta`), with delta_f the run's own delta_N at N_U (the cycle of its strain
+criterion): delta_f is set by the criterion, theta is the shape of the curve between. As for a
+strain-controlled run whose delta_s is relative to its first cycle, delta_N(1) = 1 by construction
+while the law gives delta(1 / N_U) < 1: a small bias of theta towards low values for runs of few
+cycles.
 """
 
 from __future__ import annotations
@@ -34,8 +47,10 @@ __all__ = [
     "damage_at",
     "delta_s",
     "fit_theta",
+    "fit_theta_relative",
     "miner_history",
     "miner_sum",
+    "stiffness_index",
 ]
 
 
@@ -203,8 +218,38 @@ def fit_theta(n_c, delta, n_u, delta_f: float = DELTA_F, bounds=THETA_BOUNDS) ->
 
 # --- a campaign -----------------------------------------------------------------------------
 
-RUN_FIT_COLUMNS = ["run_id", "p0_kPa", "strain_amp_pct", "N_U", "status", "n_points", "theta",
-                   "theta_se", "rmse", "reference"]
+RUN_FIT_COLUMNS = ["run_id", "p0_kPa", "strain_amp_pct", "csr", "N_U", "status", "n_points", "theta",
+                   "theta_se", "rmse", "reference", "index", "delta_f"]
+STRENGTH, STIFFNESS = "strength delta_s", "stiffness delta_N"
+DOUBLE_AMPLITUDE = ("eps_double_amplitude_pct", "gamma_double_amplitude_pct")  # triaxial, simple shear
+
+
+def stiffness_index(cycles: pd.DataFrame) -> pd.Series:
+    """delta_N = DA_1 / DA_N of a stress-controlled run's cycles table (its double-amplitude strain
+    column, axial or shear); NaN where a cycle has no positive double amplitude."""
+    col = next((c for c in DOUBLE_AMPLITUDE if c in cycles.columns), None)
+    if col is None:
+        raise ValueError(f"a stress-controlled cycles table needs one of {', '.join(DOUBLE_AMPLITUDE)}")
+    da = pd.to_numeric(cycles[col], errors="coerce").where(lambda v: v > 0)
+    first = cycles["cycle"] == 1
+    if not first.any() or not np.isfinite(da[first].iloc[0]):
+        return pd.Series(np.nan, index=cycles.index)
+    return float(da[first].iloc[0]) / da
+
+
+def _fit_stiffness(cyc: pd.DataFrame, n_u: int, min_cycles: int, bounds) -> dict:
+    """theta of a stress-controlled run from its stiffness degradation index (module docstring)."""
+    delta = stiffness_index(cyc).to_numpy(dtype=float)
+    nc = cyc["cycle"].to_numpy(dtype=float)
+    at_nu = delta[nc == n_u]
+    out = {"index": STIFFNESS, "reference": "first cycle", "n_points": int(len(cyc))}
+    if n_u < min_cycles or len(cyc) < min_cycles:
+        return out | {"status": "too few cycles"}
+    if not at_nu.size or not np.isfinite(at_nu[0]) or at_nu[0] >= 1.0:
+        return out | {"status": "no stiffness loss"}
+    fit = fit_theta(nc, delta, float(n_u), delta_f=float(at_nu[0]), bounds=bounds)
+    return out | {"status": fit.status, "n_points": fit.n_points, "theta": fit.theta, "theta_se": fit.theta_se,
+                  "rmse": fit.rmse, "delta_f": float(at_nu[0])}
 
 
 def fit_runs(table: pd.DataFrame, delta_f: float = DELTA_F, min_cycles: int = 2,
@@ -214,10 +259,14 @@ def fit_runs(table: pd.DataFrame, delta_f: float = DELTA_F, min_cycles: int = 2,
     One row per run, none dropped: ``status`` is "fitted", "at bound" (theta at a bound of
     ``bounds``; kept in the statistics), "censored" (N_U unknown: the run did not liquefy),
     "too few cycles" (N_U < ``min_cycles`` or fewer than ``min_cycles`` rows up to N_U),
-    "no cycles table", or the run's own status when it is not complete. ``reference``: what the
-    run's delta_s is relative to ("monotonic backbone", the paper's, or "first cycle", for which
-    delta_s(1) = 1 by construction while the law gives delta_s(1 / N_U) < 1: a small bias of theta
-    towards low values for runs of few cycles).
+    "no cycles table", "no stiffness loss" (a stress-controlled run whose double amplitude at N_U
+    is not above its first cycle's), or the run's own status when it is not complete.
+    ``reference``: what the run's index is relative to ("monotonic backbone", the paper's, or
+    "first cycle", for which delta_s(1) = 1 by construction while the law gives delta_s(1 / N_U) < 1:
+    a small bias of theta towards low values for runs of few cycles). ``index``: the strength
+    degradation index delta_s (strain-controlled runs, with ``delta_f``) or the stiffness degradation
+    index delta_N = DA_1 / DA_N (stress-controlled runs, with the run's own delta_N at N_U as
+    ``delta_f``; module docstring).
     """
     from .data import DataError, read_cycles, reference_kind
 
@@ -225,12 +274,14 @@ def fit_runs(table: pd.DataFrame, delta_f: float = DELTA_F, min_cycles: int = 2,
         raise ValueError("min_cycles must be >= 2 (one cycle before N_U and N_U itself)")
     rows = []
     for rec in table.to_dict("records"):
-        row = {k: rec.get(k) for k in ("run_id", "p0_kPa", "strain_amp_pct", "N_U")}
-        row.update(status=None, n_points=0, theta=math.nan, theta_se=math.nan, rmse=math.nan, reference=None)
+        row = {k: rec.get(k) for k in ("run_id", "p0_kPa", "strain_amp_pct", "csr", "N_U")}
+        stress = rec.get("control") == "stress"
+        row.update(status=None, n_points=0, theta=math.nan, theta_se=math.nan, rmse=math.nan, reference=None,
+                   index=STIFFNESS if stress else STRENGTH, delta_f=math.nan if stress else delta_f)
         n_u = rec.get("N_U")
         run_dir = rec.get("run_dir")
         has_dir = isinstance(run_dir, str) and (Path(run_dir) / "run.toml").exists()
-        if has_dir:
+        if has_dir and not stress:
             try:
                 row["reference"] = reference_kind(run_dir)
             except DataError:
@@ -245,7 +296,12 @@ def fit_runs(table: pd.DataFrame, delta_f: float = DELTA_F, min_cycles: int = 2,
             cyc = read_cycles(run_dir)
             cyc = cyc.loc[(cyc["cycle"] >= 1) & (cyc["cycle"] <= n_u)]
             row["n_points"] = int(len(cyc))
-            if n_u < min_cycles or len(cyc) < min_cycles:
+            if stress:
+                try:
+                    row.update(_fit_stiffness(cyc, int(n_u), min_cycles, bounds))
+                except ValueError as exc:
+                    raise DataError(f"{Path(run_dir) / 'cycles.csv'}: {exc}") from None
+            elif n_u < min_cycles or len(cyc) < min_cycles:
                 row["status"] = "too few cycles"
             else:
                 fit = fit_theta(cyc["cycle"].to_numpy(), cyc["delta_s"].to_numpy(), float(n_u),
@@ -256,26 +312,39 @@ def fit_runs(table: pd.DataFrame, delta_f: float = DELTA_F, min_cycles: int = 2,
     return pd.DataFrame(rows, columns=RUN_FIT_COLUMNS)
 
 
-CONDITION_COLUMNS = ["p0_kPa", "strain_amp_pct", "runs", "fitted", "censored", "too_few_cycles",
+CONDITION_COLUMNS = ["p0_kPa", "strain_amp_pct", "csr", "runs", "fitted", "censored", "too_few_cycles",
                      "other", "N_U_mean", "theta_mean", "theta_sd", "theta_cov", "theta_mean_se",
-                     "theta_se_median"]
+                     "theta_se_median", "delta_f_mean"]
+
+
+def level_of(fits: pd.DataFrame) -> str:
+    """The column that names a run's loading level in a :func:`fit_runs` table: "csr" for
+    stress-controlled runs, else "strain_amp_pct" (one kind per table)."""
+    stiff = fits["index"] == STIFFNESS if "index" in fits.columns else pd.Series(False, index=fits.index)
+    if stiff.any() and not stiff.all():
+        raise ValueError("a table of strain- and stress-controlled runs together: theta statistics group by one "
+                         "loading level, the strain amplitude or the CSR")
+    return "csr" if stiff.any() else "strain_amp_pct"
 
 
 def theta_statistics(fits: pd.DataFrame) -> pd.DataFrame:
-    """Tables 5–6: per condition (p0_kPa, strain_amp_pct), the mean, standard deviation and COV
-    of the fitted theta, with the counts of runs fitted, censored, with too few cycles and other
-    (not complete, no cycles table). ``theta_mean_se`` = sd / sqrt(fitted), the standard error of
-    the mean; ``theta_se_median`` the median of the per-run standard errors (fit precision, to set
-    against the scatter ``theta_sd`` between runs)."""
+    """Tables 5–6: per condition (p0_kPa and the loading level: strain_amp_pct, or csr for
+    stress-controlled runs), the mean, standard deviation and COV of the fitted theta, with the
+    counts of runs fitted, censored, with too few cycles and other (not complete, no cycles table,
+    no stiffness loss). ``theta_mean_se`` = sd / sqrt(fitted), the standard error of the mean;
+    ``theta_se_median`` the median of the per-run standard errors (fit precision, to set against the
+    scatter ``theta_sd`` between runs); ``delta_f_mean`` the mean delta_f of the fitted runs."""
+    level = level_of(fits)
     rows = []
-    for (p0, eps), g in fits.groupby(["p0_kPa", "strain_amp_pct"], sort=True, dropna=False):
+    for (p0, lev), g in fits.groupby(["p0_kPa", level], sort=True, dropna=False):
         ok = g["status"].isin(["fitted", "at bound"])
         th = g.loc[ok, "theta"].to_numpy(dtype=float)
         n = int(th.size)
         mean = float(np.mean(th)) if n else math.nan
         sd = float(np.std(th, ddof=1)) if n > 1 else math.nan
         rows.append({
-            "p0_kPa": p0, "strain_amp_pct": eps, "runs": int(len(g)), "fitted": n,
+            "p0_kPa": p0, "strain_amp_pct": lev if level == "strain_amp_pct" else math.nan,
+            "csr": lev if level == "csr" else math.nan, "runs": int(len(g)), "fitted": n,
             "censored": int((g["status"] == "censored").sum()),
             "too_few_cycles": int((g["status"] == "too few cycles").sum()),
             "other": int((~ok & ~g["status"].isin(["censored", "too few cycles"])).sum()),
@@ -284,6 +353,7 @@ def theta_statistics(fits: pd.DataFrame) -> pd.DataFrame:
             "theta_mean_se": sd / math.sqrt(n) if n > 1 else math.nan,
             "theta_se_median": float(np.nanmedian(g.loc[ok, "theta_se"])) if n and g.loc[ok, "theta_se"].notna().any()
             else math.nan,
+            "delta_f_mean": float(g.loc[ok, "delta_f"].mean()) if n and "delta_f" in g.columns else math.nan,
         })
     return pd.DataFrame(rows, columns=CONDITION_COLUMNS)
 

@@ -77,14 +77,21 @@ class FatigueModel:
     # compared with the run nearest its pressure (then its void ratio)
     backbones: list[dict] = field(default_factory=list)
 
-    def backbone_for(self, p0_kPa: float | None, e0: float | None) -> tuple[pd.DataFrame | None, str | None]:
+    def backbone_for(self, p0_kPa: float | None, e0: float | None,
+                     extension: bool | None = None) -> tuple[pd.DataFrame | None, str | None]:
         """The model curve for a measured one at ``p0_kPa`` and ``e0`` (either may be unknown) and
         the run it came from: of a set of runs, the one nearest in pressure, then in void ratio,
-        within :data:`BACKBONE_MATCH` (else None and why)."""
+        within :data:`BACKBONE_MATCH` (else None and why); with ``extension`` given, only the runs of
+        that direction (a measured curve says its own: its strain falls in extension)."""
         if not self.backbones:
             return self.backbone, None
         dp_max, de_max = BACKBONE_MATCH
-        if p0_kPa is None and len({round(b["p0_kPa"], 6) for b in self.backbones}) > 1:
+        runs = self.backbones
+        if extension is not None:
+            runs = [b for b in runs if b["extension"] == extension]
+            if not runs:
+                return None, f"no {'extension' if extension else 'compression'} run among the model's"
+        if p0_kPa is None and len({round(b["p0_kPa"], 6) for b in runs}) > 1:
             return None, "its p0 is unknown (no p0_kPa or p_kPa column) and the runs are at several pressures"
 
         def gaps(b):
@@ -92,7 +99,7 @@ class FatigueModel:
             de = abs(b["e0"] - e0) if e0 is not None and np.isfinite(e0) and np.isfinite(b["e0"]) else 0.0
             return dp, de
 
-        near = [b for b in self.backbones if gaps(b)[0] <= dp_max and gaps(b)[1] <= de_max]
+        near = [b for b in runs if gaps(b)[0] <= dp_max and gaps(b)[1] <= de_max]
         if not near:
             at = [f"{100 * (np.exp(dp_max) - 1):.0f} % of its p0 = {p0_kPa:g} kPa" if p0_kPa else None,
                   f"{de_max:g} of its e0 = {e0:g}" if e0 is not None and np.isfinite(e0) else None]
@@ -543,17 +550,18 @@ def _monotonic_runs_model(p: Path) -> FatigueModel:
     if not runs:
         raise ModelError(f"MODEL {p}: a folder without a complete monotonic run (nor a campaign.toml); "
                          f"give a run directory, a campaign folder or a folder of monotonic runs")
-    kinds = {(b["drained"], b["extension"]) for b in runs}
-    if len(kinds) > 1:  # a measured curve does not say which it is: one kind of test per folder
-        raise ModelError(f"MODEL {p}: mixes drained and undrained, or compression and extension runs; give a "
-                         f"folder of one kind of test (the measured curves do not say which they are)")
+    if len({b["drained"] for b in runs}) > 1:  # a measured curve may not say which it is: one drainage per folder
+        raise ModelError(f"MODEL {p}: mixes drained and undrained runs; give a folder of one drainage (a measured "
+                         f"curve is met by the runs of its direction, compression or extension, but need not say "
+                         f"whether it was drained)")
     m = FatigueModel(f"{len(runs)} monotonic runs in {p.name}", str(p), "monotonic runs",
                      backbone=runs[0]["curve"], backbones=runs)
     if skipped:
         m.notes.append(f"left out of the monotonic runs: {', '.join(skipped)}")
     kinds = {("drained" if b["drained"] else "undrained") + (" extension" if b["extension"] else " compression")
              for b in runs}
-    m.notes.append(f"each measured curve is compared with the run nearest its p0 (then e0): {', '.join(sorted(kinds))}")
+    m.notes.append(f"each measured curve is compared with the run of its direction nearest its p0 (then e0): "
+                   f"{', '.join(sorted(kinds))}")
     return m
 
 

@@ -96,67 +96,85 @@ def _label_p(p0: float) -> str:
 
 def degradation_figures(table: pd.DataFrame, run_fits: pd.DataFrame, out_dir: str | Path,
                         delta_f: float = 0.1, formats=FORMATS) -> list[Path]:
-    """Figs. 7 and 8 for every pressure of a campaign (runs with a cycles table only)."""
+    """Figs. 7 and 8 for every pressure of a campaign (runs with a cycles table only): the strength
+    degradation index delta_s of strain-controlled runs, or the stiffness degradation index
+    delta_N = DA_1 / DA_N of stress-controlled ones (each with its run's own delta_f), per
+    strain amplitude or CSR level."""
     from .data import read_cycles
-    from .degradation import delta_s
+    from .degradation import delta_s, level_of, stiffness_index
 
     fits = run_fits.merge(table[["run_id", "run_dir"]], on="run_id", how="left")
     ok = fits.loc[fits["status"].isin(["fitted", "at bound"])]
+    level = level_of(fits)
+    stiff = level == "csr"
+    name, symbol = ("stiffness degradation index", "delta_N") if stiff else ("strength degradation index", "delta_s")
+
+    def label(lev):
+        return f"CSR {lev:g}" if stiff else f"{lev:g} %"
+
+    def run_delta(f):
+        return stiffness_index(f) if stiff else f["delta_s"]
+
+    def run_df(g):
+        return g["delta_f"].to_numpy(float) if stiff else np.full(len(g), delta_f)
+
     paths: list[Path] = []
     for p0 in sorted(ok["p0_kPa"].unique()):
         at_p = ok.loc[ok["p0_kPa"] == p0]
-        strains = sorted(at_p["strain_amp_pct"].unique())
-        colours = _colours(len(strains))
+        levels = sorted(at_p[level].unique())
+        colours = _colours(len(levels))
         curves = {rid: read_cycles(d) for rid, d in zip(at_p["run_id"], at_p["run_dir"], strict=True)}
         # Fig. 7: mean curves
         fig = new_figure()
         ax = fig.add_subplot()
-        for eps, col in zip(strains, colours, strict=True):
-            g = at_p.loc[at_p["strain_amp_pct"] == eps]
-            # the mean curve in D = N_c / N_U (each run interpolated, with delta_s = 1 at D = 0),
+        for lev, col in zip(levels, colours, strict=True):
+            g = at_p.loc[at_p[level] == lev]
+            # the mean curve in D = N_c / N_U (each run interpolated, with the index 1 at D = 0),
             # drawn against N_c = D x mean N_U, so that it ends at delta_f at the mean N_U
             grid = np.linspace(0.0, 1.0, 101)
             ys = []
             for r, nu_r in zip(g["run_id"], g["N_U"], strict=True):
                 c = curves[r].loc[curves[r]["cycle"] <= nu_r]
-                ys.append(np.interp(grid, np.r_[0.0, c["cycle"] / nu_r], np.r_[1.0, c["delta_s"]]))
+                ys.append(np.interp(grid, np.r_[0.0, c["cycle"] / nu_r], np.r_[1.0, run_delta(c)]))
             nu_mean = float(g["N_U"].mean())
             ax.plot(grid * nu_mean, np.mean(ys, axis=0), "-", lw=2.2, color=col,
-                    label=f"{eps:g} %: mean of {len(g)} runs")
-            th, nu = float(g["theta"].mean()), float(g["N_U"].mean())
-            n = np.linspace(0, nu, 200)
-            ax.plot(n, delta_s(n / nu, th, delta_f), "--", color=col, lw=1.2,
-                    label=f"eq. 4, theta = {th:.2f}, N_U = {nu:.1f}")
-        ax.axhline(delta_f, color="0.5", lw=0.8, ls=":")
+                    label=f"{label(lev)}: mean of {len(g)} runs")
+            th, df = float(g["theta"].mean()), float(np.mean(run_df(g)))
+            n = np.linspace(0, nu_mean, 200)
+            ax.plot(n, delta_s(n / nu_mean, th, df), "--", color=col, lw=1.2,
+                    label=f"eq. 4, theta = {th:.2f}, N_U = {nu_mean:.1f}" + (f", delta_f = {df:.2g}" if stiff else ""))
+        if not stiff:
+            ax.axhline(delta_f, color="0.5", lw=0.8, ls=":")
         ax.set_xlabel("number of cycles N_c")
-        ax.set_ylabel("strength degradation index delta_s")
+        ax.set_ylabel(f"{name} {symbol}")
         ax.set_ylim(0, 1.1)
         ax.set_xlim(left=0)
-        ax.set_title(f"Mean degradation curves, p0 = {p0:g} kPa")
+        ax.set_title(f"Mean degradation curves, p0 = {p0:g} kPa" + (" (stress-controlled)" if stiff else ""))
         ax.legend(fontsize=7)
         paths += save(fig, out_dir, f"fig7_degradation_mean_{_label_p(p0)}", formats)
-        # Fig. 8: every run with its fitted law, one panel per amplitude
-        ncols = min(3, len(strains))
-        nrows = int(np.ceil(len(strains) / ncols))
+        # Fig. 8: every run with its fitted law, one panel per level
+        ncols = min(3, len(levels))
+        nrows = int(np.ceil(len(levels) / ncols))
         fig = new_figure(4.2 * ncols, 3.4 * nrows)
         axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False).ravel())
-        for ax, eps in zip(axes, strains, strict=False):
-            g = at_p.loc[at_p["strain_amp_pct"] == eps]
-            for r, nu, th in zip(g["run_id"], g["N_U"], g["theta"], strict=True):
+        for ax, lev in zip(axes, levels, strict=False):
+            g = at_p.loc[at_p[level] == lev]
+            for r, nu, th, df in zip(g["run_id"], g["N_U"], g["theta"], run_df(g), strict=True):
                 c = curves[r].loc[curves[r]["cycle"] <= nu]
-                ax.plot(c["cycle"], c["delta_s"], color="0.65", lw=0.8)
+                ax.plot(c["cycle"], run_delta(c), color="0.65", lw=0.8)
                 n = np.linspace(0, nu, 100)
-                ax.plot(n, delta_s(n / nu, th, delta_f), "k--", lw=0.6)
-            th, nu = float(g["theta"].mean()), float(g["N_U"].mean())
+                ax.plot(n, delta_s(n / nu, th, df), "k--", lw=0.6)
+            th, nu, df = float(g["theta"].mean()), float(g["N_U"].mean()), float(np.mean(run_df(g)))
             n = np.linspace(0, nu, 200)
-            ax.plot(n, delta_s(n / nu, th, delta_f), "k-", lw=2.5, label=f"mean: theta = {th:.2f}")
-            ax.set_title(f"eps_max = {eps:g} %, p0 = {p0:g} kPa ({len(g)} runs)", fontsize=9)
+            ax.plot(n, delta_s(n / nu, th, df), "k-", lw=2.5, label=f"mean: theta = {th:.2f}")
+            title = f"CSR = {lev:g}" if stiff else f"eps_max = {lev:g} %"
+            ax.set_title(f"{title}, p0 = {p0:g} kPa ({len(g)} runs)", fontsize=9)
             ax.set_xlabel("N_c")
-            ax.set_ylabel("delta_s")
+            ax.set_ylabel(symbol)
             ax.set_ylim(0, 1.1)
             ax.set_xlim(left=0)
             ax.legend(fontsize=7, loc="lower left")
-        for ax in axes[len(strains):]:
+        for ax in axes[len(levels):]:
             ax.set_visible(False)
         paths += save(fig, out_dir, f"fig8_degradation_runs_{_label_p(p0)}", formats)
     return paths

@@ -80,6 +80,11 @@ def fit_theta_cmd(path, per_run, min_cycles, delta_f, figures, no_figures, fmt):
     delta_s (cycles.csv) by bounded least squares, with its standard error. Censored runs (no N_U)
     and runs with too few cycles are counted and listed (--per-run), not dropped silently.
     Figures: mean degradation curves with the law (Fig. 7), every run with its fitted law (Fig. 8).
+
+    Stress-controlled runs (a campaign of CSR levels) hold their stress amplitude; their stiffness
+    degrades: theta is fitted to the stiffness degradation index delta_N = DA_1 / DA_N (Idriss et al.
+    1978), with each run's delta_f its own delta_N at N_U, per CSR level (--delta-f applies to
+    strain-controlled runs).
     """
     _check_data_path(path)
     if min_cycles < 2:
@@ -99,7 +104,8 @@ def fit_theta_cmd(path, per_run, min_cycles, delta_f, figures, no_figures, fmt):
     bound = int((runs["status"] == "at bound").sum())
     if bound:
         note(f"{bound} runs with theta at a bound of the fit (0.05 or 10), kept in the statistics")
-    first = int(((runs["reference"] == "first cycle") & runs["status"].isin(["fitted", "at bound"])).sum())
+    first = int(((runs["reference"] == "first cycle") & runs["status"].isin(["fitted", "at bound"]) &
+                 runs["index"].str.startswith("strength")).sum())
     if first:
         note(f"{first} runs give delta_s relative to their first cycle (delta_s(1) = 1); the paper's reference "
              f"is the monotonic backbone (liqdem cyclic --reference)")
@@ -108,11 +114,17 @@ def fit_theta_cmd(path, per_run, min_cycles, delta_f, figures, no_figures, fmt):
         emit_compact(records(runs), fmt, "theta per run")
         return
     rows = records(rep.conditions)
+    stress = bool(rep.conditions["csr"].notna().any())
+    if stress:
+        note("stress-controlled runs: theta of the stiffness degradation index delta_N = DA_1 / DA_N, each "
+             "run's delta_f its own delta_N at N_U (the cycle of its criterion)")
     if fmt == "table":
-        rows = [{"p0 kPa": r["p0_kPa"], "eps %": r["strain_amp_pct"], "runs": r["runs"], "fitted": r["fitted"],
+        rows = [{"p0 kPa": r["p0_kPa"], **({"CSR": r["csr"]} if stress else {"eps %": r["strain_amp_pct"]}),
+                 "runs": r["runs"], "fitted": r["fitted"],
                  "censored": r["censored"], "too few": r["too_few_cycles"], "other": r["other"],
                  "N_U mean": r["N_U_mean"], "theta mean": r["theta_mean"], "sd": r["theta_sd"],
-                 "COV": r["theta_cov"], "se of mean": r["theta_mean_se"]} for r in rows]
+                 "COV": r["theta_cov"], "se of mean": r["theta_mean_se"],
+                 **({"delta_f mean": r["delta_f_mean"]} if stress else {})} for r in rows]
     emit_compact(rows, fmt, "theta per condition (Tables 5-6)")
 
 
