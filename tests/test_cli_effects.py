@@ -7,7 +7,8 @@ import pytest
 from liqdem.config import load, parse_set
 from liqdem.effects import EffectError, at_level, effect_overrides, effect_sets, get
 
-NAMES = ("hertz", "k0-fabric", "saturation", "rolling", "twisting", "twisting-limit", "restitution")
+NAMES = ("hertz", "k0-fabric", "saturation", "rolling", "rolling-stiffness", "twisting", "twisting-limit",
+         "restitution")
 IN_THE_PAPERS_MODEL = ("rolling", "twisting")
 
 

@@ -329,6 +329,28 @@ def test_twisting_off_rolling_on_two_spheres():
     np.testing.assert_allclose(c.torque[1], [0.0, 0.0, -4e-4], rtol=1e-9, atol=1e-18)
 
 
+@pytest.mark.parametrize("alpha_r", [0.25, 2.0])
+def test_rolling_stiffness_sets_the_rotation_at_which_the_rolling_limit_acts(alpha_r):
+    """The rolling-stiffness effect through the configuration: the moment of two counter-rolling
+    spheres grows as kr = alpha_r ks R^2 per radian up to the same cap eta_r R Fn, which it reaches at
+    the rotation eta_r R Fn / kr, inversely proportional to alpha_r."""
+    from liqdem.effects import effect_overrides
+
+    cfg = load(None, {**effect_overrides([f"rolling-stiffness:alpha_r={alpha_r}"]), "material.young_Pa": E,
+                      "material.stiffness_ratio": 0.5, "material.rolling_limit": 0.47})
+    mat = build_material(cfg)
+    c = TwoSpheres(R, R, (2 * R - 1e-5) * X, mat)  # Fn = kn 1e-5 = E R 1e-5 = 1 N
+    kr = alpha_r * 0.5 * E * R * R**2
+    cap = 0.47 * R * 1.0
+    c.w[1] = [0.0, 0.0, 0.5]
+    c.w[0] = [0.0, 0.0, -0.5]  # 1e-3 rad of relative rolling per step
+    steps_to_cap = cap / (kr * 1e-3)
+    for k in range(1, int(steps_to_cap) + 3):
+        c.step(DT)
+        np.testing.assert_allclose(np.linalg.norm(c.mr), min(kr * 1e-3 * k, cap), rtol=1e-9, err_msg=f"step {k}")
+    assert np.linalg.norm(c.mr) == pytest.approx(cap, rel=1e-12)
+
+
 # --- fabric ------------------------------------------------------------------------------------
 
 

@@ -4,7 +4,8 @@ paper's model lacks or may switch off, each a set of configuration keys.
 Each effect maps its parameters to configuration overrides (``config_overrides(**values) ->
 {"section.key": value}``, applied with :func:`liqdem.config.load`); with every parameter at its
 default the effect is absent. For the effects the paper's model lacks (hertz, k0-fabric,
-saturation, twisting-limit, restitution) "absent" is the configuration's own default, so the
+saturation, twisting-limit, restitution) and for rolling-stiffness (the paper's alpha_r = 2 as it
+stands) "absent" is the configuration's own default, so the
 overrides change nothing: the run is the paper's model bit for bit and shares its cached
 specimen. Two effects are part of the paper's model already, ``rolling`` (eta_r = 0.15) and
 ``twisting`` (alpha_tw = 2, elastic): their absent value switches them off, and the default
@@ -124,6 +125,26 @@ EFFECTS = (
         falls="a negative eta_r: rolling resisted elastically without a limit",
     ),
     Effect(
+        name="rolling-stiffness", level="dem", aliases=("rolling-spring", "contact-width"),
+        params=(Parameter("alpha_r", "rolling stiffness kr = alpha_r ks Ri Rj (the paper's model: 2, YADE's alphaKr)",
+                          2.0, 0.25, "", 0.0, None),),
+        config_overrides=lambda alpha_r: {"material.rolling_stiffness": alpha_r},
+        enters="material.rolling_stiffness = alpha_r (kr = alpha_r ks Ri Rj); the rolling limit eta_r min(Ri,Rj) Fn "
+               "unchanged, reached at the relative rotation eta_r min(Ri,Rj) Fn / kr",
+        physics="How stiffly a contact resists rolling and how large a moment it can carry are two properties of "
+                "the grains' shape: the stiffness grows with the square of the contact's width, the limit with "
+                "the eccentricity of its normal force (Iwashita and Oda 1998). Ai et al. (2011) tie the two as "
+                "kr = 2.25 kn eta_r^2 R^2, i.e. alpha_r = 2.25 eta_r^2 kn/ks, 0.25 for eta_r = 0.15 and ks/kn = "
+                "0.2; the paper's model takes YADE's alpha_r = 2, eight times stiffer. A softer rolling spring "
+                "lets small rotations roll nearly freely and brings the limit in only at larger ones.",
+        explain="The grains resist small rolling rotations less (or more) stiffly than the model assumes, apart from "
+                "how much rolling resistance they have: the rolling stiffness sets how much rotation the contacts "
+                "take before their rolling limit acts, so it moves the response at small cyclic strains (how fast "
+                "pore pressure builds) while the rolling limit keeps the large-strain strength.",
+        rises="stiffer rolling: the rolling limit acts at smaller rotations, from the smallest strains on",
+        falls="softer rolling: small rotations roll nearly freely, the rolling limit acts only at larger ones",
+    ),
+    Effect(
         name="twisting", level="dem", aliases=("twisting-resistance",),
         params=(Parameter("alpha_tw", "twisting stiffness ktw = alpha_tw ks Ri Rj (0: no twisting resistance)",
                           0.0, 2.0, "", 0.0, None),),
@@ -183,6 +204,7 @@ def values_in(name: str, cfg: Config) -> dict:
         "saturation": lambda: {"saturation": cfg.cyclic.saturation,
                                "pore_pressure_kPa": cfg.cyclic.pore_pressure_kPa},
         "rolling": lambda: {"eta_r": m.rolling_limit if m.rolling else 0.0},
+        "rolling-stiffness": lambda: {"alpha_r": m.rolling_stiffness},
         "twisting": lambda: {"alpha_tw": m.twisting_stiffness if m.twisting else 0.0},
         "twisting-limit": lambda: {"eta_tw": m.twisting_limit},
         "restitution": lambda: {"restitution": m.restitution},
