@@ -53,7 +53,7 @@ def test_each_curve_is_compared_with_the_run_at_its_pressure(runs, tmp_path):
     assert peaks.loc["T100", "error"] == pytest.approx(0.0, abs=1e-12)
     assert peaks.loc["T200", "error"] == pytest.approx(math.log(1.5), rel=1e-9)
     assert "T700" not in set(table["test_id"])
-    assert "monotonic curve T700: no run within 10 % of its p0 = 700 kPa" in res.stderr
+    assert "monotonic curve T700: no compression run within 10 % of its p0 = 700 kPa" in res.stderr
 
 
 def test_a_folder_without_monotonic_runs_is_refused(tmp_path):
@@ -108,6 +108,9 @@ def test_curves_are_compared_with_runs_of_their_direction(runs, tmp_path):
     assert res.exit_code == 0, res.output
     assert set(pd.read_csv(pd.io.common.StringIO(res.stdout))["test_id"]) == {"TC-e0.604-100"}
     assert "monotonic curve TE-e0.604-100: no extension run among the model's" in res.stderr
+    # a single run as the model: a curve of the other direction is not compared, and the reason is said
+    res = CliRunner().invoke(main, ["compare", str(tmp_path / "ext" / "e100"), tc, "--no-figures"])
+    assert "monotonic curve TC-e0.604-100: a compression, the model's backbone is an extension" in res.stderr
     # one folder of both directions: each curve meets the run of its own direction
     import shutil
 

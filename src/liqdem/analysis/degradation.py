@@ -16,15 +16,16 @@ covariance s^2 (J^T J)^-1, s^2 = SSR / (n - 1).
 A stress-controlled test (CSR–N) holds its stress amplitude, so its strength does not degrade; its
 stiffness does. Its degradation index is the stiffness degradation index of Idriss et al. (1978),
 
-    delta_N = E_sec,N / E_sec,1 = DA_1 / DA_N,
+    delta_N = E_sec,N / E_sec,1,     E_sec = (stress_max - stress_min) / DA,
 
-the secant modulus of cycle N over that of the first, at a constant stress amplitude the ratio of
-their double-amplitude strains (axial for triaxial, shear for simple shear). The same law is fitted
-to it (:func:`fit_theta`), with delta_f the run's own delta_N at N_U (the cycle of its strain
-criterion): delta_f is set by the criterion, theta is the shape of the curve between. As for a
-strain-controlled run whose delta_s is relative to its first cycle, delta_N(1) = 1 by construction
-while the law gives delta(1 / N_U) < 1: a small bias of theta towards low values for runs of few
-cycles.
+the secant of each cycle over its double-amplitude strain (q and the axial strain of a triaxial
+test, tau and gamma of simple shear): DA_1 / DA_N while the amplitude is held (a specimen that has
+lost its stiffness outruns the servo's rate cap, and the stress range of its last cycles falls
+below the target). The law is fitted to it relative to its first cycle (:func:`fit_theta_relative`,
+delta(N_c / N_U) / delta(1 / N_U) on the cycles 1 < N_c < N_U), ending at the run's own delta_N at
+N_U (the cycle of its strain criterion; reported as its ``delta_f``, the law's own delta_f solved
+for it, :func:`delta_f_ending_at`): both ends are set by the run, theta is the shape of the curve
+between.
 """
 
 from __future__ import annotations
@@ -47,9 +48,11 @@ __all__ = [
     "damage_at",
     "delta_s",
     "fit_theta",
+    "delta_f_ending_at",
     "fit_theta_relative",
     "miner_history",
     "miner_sum",
+    "relative_law",
     "stiffness_index",
 ]
 
@@ -221,35 +224,65 @@ def fit_theta(n_c, delta, n_u, delta_f: float = DELTA_F, bounds=THETA_BOUNDS) ->
 RUN_FIT_COLUMNS = ["run_id", "p0_kPa", "strain_amp_pct", "csr", "N_U", "status", "n_points", "theta",
                    "theta_se", "rmse", "reference", "index", "delta_f"]
 STRENGTH, STIFFNESS = "strength delta_s", "stiffness delta_N"
-DOUBLE_AMPLITUDE = ("eps_double_amplitude_pct", "gamma_double_amplitude_pct")  # triaxial, simple shear
+# a stress-controlled cycles table: double-amplitude strain and the stress range of each cycle
+STIFFNESS_COLUMNS = {"triaxial": ("eps_double_amplitude_pct", "q_max_kPa", "q_min_kPa"),
+                     "simple shear": ("gamma_double_amplitude_pct", "tau_max_kPa", "tau_min_kPa")}
 
 
 def stiffness_index(cycles: pd.DataFrame) -> pd.Series:
-    """delta_N = DA_1 / DA_N of a stress-controlled run's cycles table (its double-amplitude strain
-    column, axial or shear); NaN where a cycle has no positive double amplitude."""
-    col = next((c for c in DOUBLE_AMPLITUDE if c in cycles.columns), None)
-    if col is None:
-        raise ValueError(f"a stress-controlled cycles table needs one of {', '.join(DOUBLE_AMPLITUDE)}")
-    da = pd.to_numeric(cycles[col], errors="coerce").where(lambda v: v > 0)
-    first = cycles["cycle"] == 1
-    if not first.any() or not np.isfinite(da[first].iloc[0]):
+    """delta_N = E_N / E_1 of a stress-controlled run's cycles table, E = (stress_max - stress_min) / DA
+    the secant of each cycle over its double-amplitude strain (axial: q, or shear: tau), DA_1 / DA_N
+    while the stress amplitude is held; NaN where a cycle has no positive E, all NaN without a first
+    cycle. ValueError when the table lacks the columns (:data:`STIFFNESS_COLUMNS`)."""
+    cols = next((c for c in STIFFNESS_COLUMNS.values() if set(c) <= set(cycles.columns)), None)
+    if cols is None:
+        raise ValueError("no stiffness columns: a stress-controlled cycles table has "
+                         + " or ".join(", ".join(c) for c in STIFFNESS_COLUMNS.values()))
+    da, hi, lo = (pd.to_numeric(cycles[c], errors="coerce") for c in cols)
+    secant = ((hi - lo) / da).where((da > 0) & (hi - lo > 0))
+    first = secant[cycles["cycle"] == 1]
+    if first.empty or not np.isfinite(first.iloc[0]):
         return pd.Series(np.nan, index=cycles.index)
-    return float(da[first].iloc[0]) / da
+    return secant / float(first.iloc[0])
 
 
 def _fit_stiffness(cyc: pd.DataFrame, n_u: int, min_cycles: int, bounds) -> dict:
-    """theta of a stress-controlled run from its stiffness degradation index (module docstring)."""
-    delta = stiffness_index(cyc).to_numpy(dtype=float)
+    """theta of a stress-controlled run from its stiffness degradation index (module docstring):
+    relative to its first cycle (:func:`fit_theta_relative`, from the cycles 1 < N_c < N_U, so
+    N_U >= 3), delta_f the run's delta_N at N_U."""
+    out = {"index": STIFFNESS, "reference": "first cycle", "n_points": int(len(cyc))}
+    try:
+        delta = stiffness_index(cyc).to_numpy(dtype=float)
+    except ValueError:
+        return out | {"status": "no stiffness columns"}
     nc = cyc["cycle"].to_numpy(dtype=float)
     at_nu = delta[nc == n_u]
-    out = {"index": STIFFNESS, "reference": "first cycle", "n_points": int(len(cyc))}
-    if n_u < min_cycles or len(cyc) < min_cycles:
+    if n_u < max(3, min_cycles) or len(cyc) < max(3, min_cycles):
         return out | {"status": "too few cycles"}
-    if not at_nu.size or not np.isfinite(at_nu[0]) or at_nu[0] >= 1.0:
+    if not np.isfinite(delta[nc == 1]).any():
+        return out | {"status": "no first cycle"}
+    if not at_nu.size or not np.isfinite(at_nu[0]):
+        return out | {"status": "no cycle N_U"}
+    if at_nu[0] >= 1.0:
         return out | {"status": "no stiffness loss"}
-    fit = fit_theta(nc, delta, float(n_u), delta_f=float(at_nu[0]), bounds=bounds)
+    fit = fit_theta_relative(nc, delta, float(n_u), bounds=bounds, end=float(at_nu[0]))
     return out | {"status": fit.status, "n_points": fit.n_points, "theta": fit.theta, "theta_se": fit.theta_se,
                   "rmse": fit.rmse, "delta_f": float(at_nu[0])}
+
+
+def stress_table(table: pd.DataFrame) -> bool:
+    """Whether a :func:`liqdem.analysis.data.load_campaign` table holds stress-controlled runs (its
+    complete runs say; a run left unreadable or failed may not know its test). DataError if it holds
+    both kinds."""
+    from .data import DataError, decided
+
+    if "control" not in table.columns:
+        return False
+    kinds = set(decided(table)["control"].astype(str))
+    if {"stress", "strain"} <= kinds:
+        raise DataError("a table of strain- and stress-controlled runs together: theta statistics group by one "
+                        "loading level, the strain amplitude or the CSR")
+    return kinds == {"stress"}
 
 
 def fit_runs(table: pd.DataFrame, delta_f: float = DELTA_F, min_cycles: int = 2,
@@ -259,23 +292,26 @@ def fit_runs(table: pd.DataFrame, delta_f: float = DELTA_F, min_cycles: int = 2,
     One row per run, none dropped: ``status`` is "fitted", "at bound" (theta at a bound of
     ``bounds``; kept in the statistics), "censored" (N_U unknown: the run did not liquefy),
     "too few cycles" (N_U < ``min_cycles`` or fewer than ``min_cycles`` rows up to N_U),
-    "no cycles table", "no stiffness loss" (a stress-controlled run whose double amplitude at N_U
-    is not above its first cycle's), or the run's own status when it is not complete.
+    "no cycles table", or the run's own status when it is not complete; for a stress-controlled run
+    also "no stiffness columns" (its cycles table lacks the double amplitude or the stress range),
+    "no first cycle", "no cycle N_U" (no finite delta_N there) and "no stiffness loss" (delta_N at
+    N_U not below 1).
     ``reference``: what the run's index is relative to ("monotonic backbone", the paper's, or
     "first cycle", for which delta_s(1) = 1 by construction while the law gives delta_s(1 / N_U) < 1:
     a small bias of theta towards low values for runs of few cycles). ``index``: the strength
     degradation index delta_s (strain-controlled runs, with ``delta_f``) or the stiffness degradation
-    index delta_N = DA_1 / DA_N (stress-controlled runs, with the run's own delta_N at N_U as
-    ``delta_f``; module docstring).
+    index delta_N (stress-controlled runs: :func:`stress_table`; relative to the first cycle from the
+    cycles 1 < N_c < N_U, so N_U >= 3, with the run's own delta_N at N_U as ``delta_f``; module
+    docstring).
     """
     from .data import DataError, read_cycles, reference_kind
 
     if min_cycles < 2:
         raise ValueError("min_cycles must be >= 2 (one cycle before N_U and N_U itself)")
+    stress = stress_table(table)
     rows = []
     for rec in table.to_dict("records"):
         row = {k: rec.get(k) for k in ("run_id", "p0_kPa", "strain_amp_pct", "csr", "N_U")}
-        stress = rec.get("control") == "stress"
         row.update(status=None, n_points=0, theta=math.nan, theta_se=math.nan, rmse=math.nan, reference=None,
                    index=STIFFNESS if stress else STRENGTH, delta_f=math.nan if stress else delta_f)
         n_u = rec.get("N_U")
@@ -297,10 +333,7 @@ def fit_runs(table: pd.DataFrame, delta_f: float = DELTA_F, min_cycles: int = 2,
             cyc = cyc.loc[(cyc["cycle"] >= 1) & (cyc["cycle"] <= n_u)]
             row["n_points"] = int(len(cyc))
             if stress:
-                try:
-                    row.update(_fit_stiffness(cyc, int(n_u), min_cycles, bounds))
-                except ValueError as exc:
-                    raise DataError(f"{Path(run_dir) / 'cycles.csv'}: {exc}") from None
+                row.update(_fit_stiffness(cyc, int(n_u), min_cycles, bounds))
             elif n_u < min_cycles or len(cyc) < min_cycles:
                 row["status"] = "too few cycles"
             else:
@@ -319,12 +352,14 @@ CONDITION_COLUMNS = ["p0_kPa", "strain_amp_pct", "csr", "runs", "fitted", "censo
 
 def level_of(fits: pd.DataFrame) -> str:
     """The column that names a run's loading level in a :func:`fit_runs` table: "csr" for
-    stress-controlled runs, else "strain_amp_pct" (one kind per table)."""
-    stiff = fits["index"] == STIFFNESS if "index" in fits.columns else pd.Series(False, index=fits.index)
-    if stiff.any() and not stiff.all():
-        raise ValueError("a table of strain- and stress-controlled runs together: theta statistics group by one "
-                         "loading level, the strain amplitude or the CSR")
-    return "csr" if stiff.any() else "strain_amp_pct"
+    stress-controlled runs, else "strain_amp_pct" (one kind per table: DataError if both)."""
+    from .data import DataError
+
+    kinds = set(fits["index"]) if "index" in fits.columns else {STRENGTH}
+    if len(kinds) > 1:
+        raise DataError("a table of strain- and stress-controlled runs together: theta statistics group by one "
+                        "loading level, the strain amplitude or the CSR")
+    return "csr" if kinds == {STIFFNESS} else "strain_amp_pct"
 
 
 def theta_statistics(fits: pd.DataFrame) -> pd.DataFrame:
@@ -358,14 +393,34 @@ def theta_statistics(fits: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=CONDITION_COLUMNS)
 
 
-def fit_theta_relative(n_c, ratio, n_u, delta_f: float = DELTA_F, bounds=THETA_BOUNDS) -> ThetaFit:
+def delta_f_ending_at(end, theta, n_u):
+    """The delta_f of eq. 4 whose law relative to its first cycle, delta(D) / delta(1 / N_U), ends at
+    ``end`` at D = 1: delta_f = end (1 - u1) / (1 - end u1), u1 = [1 - (1 - 1/N_U)^theta]^(1/theta)."""
+    t = _check_theta(theta)
+    u1 = (1.0 - (1.0 - 1.0 / np.asarray(n_u, dtype=float)) ** t) ** (1.0 / t)
+    out = end * (1.0 - u1) / (1.0 - end * u1)
+    return float(out) if np.ndim(out) == 0 else out
+
+
+def relative_law(n_c, n_u, theta, delta_f: float = DELTA_F, end: float | None = None):
+    """eq. 4 relative to its first cycle at cycles ``n_c``: delta(N_c / N_U) / delta(1 / N_U), with
+    ``delta_f``, or with the delta_f that ends it at ``end`` (:func:`delta_f_ending_at`)."""
+    df = delta_f if end is None else delta_f_ending_at(end, theta, n_u)
+    return delta_s(np.asarray(n_c, dtype=float) / n_u, theta, df) / delta_s(1.0 / n_u, theta, df)
+
+
+def fit_theta_relative(n_c, ratio, n_u, delta_f: float = DELTA_F, bounds=THETA_BOUNDS,
+                       end: float | None = None) -> ThetaFit:
     """theta of a degradation curve measured relative to its own first cycle.
 
     A laboratory time series gives q_max(N_c) / q_max(1), not delta_s (which is relative to the
     monotonic backbone). The law relative to its first cycle is delta_s(N_c / N_U) / delta_s(1 / N_U);
     it is fitted (bounded least squares, as :func:`fit_theta`) to the points 1 < N_c < N_U, which
     carry the shape: the first is 1 by construction and the last is set by the liquefaction
-    criterion (q_max <= delta_f q_max(1)), not by theta. Needs N_U >= 3.
+    criterion (q_max <= delta_f q_max(1)), not by theta. With ``end`` (the curve's own value at
+    N_U, e.g. a stress-controlled run's delta_N), delta_f is solved for each theta so that the law
+    ends there (:func:`delta_f_ending_at`): both ends pinned, the shape between fitted. Needs
+    N_U >= 3.
     """
     from scipy.optimize import least_squares
 
@@ -375,17 +430,17 @@ def fit_theta_relative(n_c, ratio, n_u, delta_f: float = DELTA_F, bounds=THETA_B
         raise ValueError("n_c and ratio must have the same length")
     if not (np.isfinite(n_u) and n_u > 0):
         raise ValueError(f"N_U must be finite and > 0, got {n_u!r}")
+    if end is not None and not 0.0 < end < 1.0:
+        raise ValueError(f"end must be > 0 and < 1, got {end!r}")
     keep = np.isfinite(nc) & np.isfinite(y) & (nc > 1) & (nc < n_u)
-    D = nc[keep] / n_u
-    y = y[keep]
-    n = int(D.size)
+    nc, y = nc[keep], y[keep]
+    n = int(nc.size)
     if n == 0:
         return ThetaFit(math.nan, math.nan, n, math.nan, False, status="too few cycles")
     lo, hi = bounds
-    d1 = 1.0 / n_u
 
     def law(theta):
-        return delta_s(D, theta, delta_f) / delta_s(d1, theta, delta_f)
+        return relative_law(nc, n_u, theta, delta_f, end)
 
     grid = np.geomspace(lo, hi, 41)
     sse = [float(np.sum((law(g) - y) ** 2)) for g in grid]

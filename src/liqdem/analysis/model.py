@@ -103,7 +103,8 @@ class FatigueModel:
         if not near:
             at = [f"{100 * (np.exp(dp_max) - 1):.0f} % of its p0 = {p0_kPa:g} kPa" if p0_kPa else None,
                   f"{de_max:g} of its e0 = {e0:g}" if e0 is not None and np.isfinite(e0) else None]
-            return None, f"no run within {' and '.join(a for a in at if a)}"
+            way = "" if extension is None else ("extension " if extension else "compression ")
+            return None, f"no {way}run within {' and '.join(a for a in at if a)}"
         # the nearest pressure first (pressures within 1 % count as one), then the nearest void ratio
         best = min(near, key=lambda b: (round(gaps(b)[0], 2), gaps(b)[1]))
         return best["curve"], best["run"]

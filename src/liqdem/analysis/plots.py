@@ -98,10 +98,10 @@ def degradation_figures(table: pd.DataFrame, run_fits: pd.DataFrame, out_dir: st
                         delta_f: float = 0.1, formats=FORMATS) -> list[Path]:
     """Figs. 7 and 8 for every pressure of a campaign (runs with a cycles table only): the strength
     degradation index delta_s of strain-controlled runs, or the stiffness degradation index
-    delta_N = DA_1 / DA_N of stress-controlled ones (each with its run's own delta_f), per
-    strain amplitude or CSR level."""
+    delta_N of stress-controlled ones (each with its run's own delta_f, the law relative to its first
+    cycle), per strain amplitude or CSR level."""
     from .data import read_cycles
-    from .degradation import delta_s, level_of, stiffness_index
+    from .degradation import delta_s, level_of, relative_law, stiffness_index
 
     fits = run_fits.merge(table[["run_id", "run_dir"]], on="run_id", how="left")
     ok = fits.loc[fits["status"].isin(["fitted", "at bound"])]
@@ -117,6 +117,11 @@ def degradation_figures(table: pd.DataFrame, run_fits: pd.DataFrame, out_dir: st
 
     def run_df(g):
         return g["delta_f"].to_numpy(float) if stiff else np.full(len(g), delta_f)
+
+    def law(points, nu, theta, df):
+        """eq. 4 from cycle 0, or for delta_N relative to its first cycle and ending at ``df``."""
+        nc = np.linspace(1 if stiff else 0, nu, points)
+        return nc, (relative_law(nc, nu, theta, end=df) if stiff else delta_s(nc / nu, theta, df))
 
     paths: list[Path] = []
     for p0 in sorted(ok["p0_kPa"].unique()):
@@ -135,13 +140,14 @@ def degradation_figures(table: pd.DataFrame, run_fits: pd.DataFrame, out_dir: st
             ys = []
             for r, nu_r in zip(g["run_id"], g["N_U"], strict=True):
                 c = curves[r].loc[curves[r]["cycle"] <= nu_r]
-                ys.append(np.interp(grid, np.r_[0.0, c["cycle"] / nu_r], np.r_[1.0, run_delta(c)]))
+                y = np.asarray(run_delta(c), dtype=float)
+                good = np.isfinite(y)  # a cycle without a finite index is left out, not a gap in the mean
+                ys.append(np.interp(grid, np.r_[0.0, c["cycle"].to_numpy(float)[good] / nu_r], np.r_[1.0, y[good]]))
             nu_mean = float(g["N_U"].mean())
             ax.plot(grid * nu_mean, np.mean(ys, axis=0), "-", lw=2.2, color=col,
                     label=f"{label(lev)}: mean of {len(g)} runs")
             th, df = float(g["theta"].mean()), float(np.mean(run_df(g)))
-            n = np.linspace(0, nu_mean, 200)
-            ax.plot(n, delta_s(n / nu_mean, th, df), "--", color=col, lw=1.2,
+            ax.plot(*law(200, nu_mean, th, df), "--", color=col, lw=1.2,
                     label=f"eq. 4, theta = {th:.2f}, N_U = {nu_mean:.1f}" + (f", delta_f = {df:.2g}" if stiff else ""))
         if not stiff:
             ax.axhline(delta_f, color="0.5", lw=0.8, ls=":")
@@ -162,11 +168,9 @@ def degradation_figures(table: pd.DataFrame, run_fits: pd.DataFrame, out_dir: st
             for r, nu, th, df in zip(g["run_id"], g["N_U"], g["theta"], run_df(g), strict=True):
                 c = curves[r].loc[curves[r]["cycle"] <= nu]
                 ax.plot(c["cycle"], run_delta(c), color="0.65", lw=0.8)
-                n = np.linspace(0, nu, 100)
-                ax.plot(n, delta_s(n / nu, th, df), "k--", lw=0.6)
+                ax.plot(*law(100, nu, th, df), "k--", lw=0.6)
             th, nu, df = float(g["theta"].mean()), float(g["N_U"].mean()), float(np.mean(run_df(g)))
-            n = np.linspace(0, nu, 200)
-            ax.plot(n, delta_s(n / nu, th, df), "k-", lw=2.5, label=f"mean: theta = {th:.2f}")
+            ax.plot(*law(200, nu, th, df), "k-", lw=2.5, label=f"mean: theta = {th:.2f}")
             title = f"CSR = {lev:g}" if stiff else f"eps_max = {lev:g} %"
             ax.set_title(f"{title}, p0 = {p0:g} kPa ({len(g)} runs)", fontsize=9)
             ax.set_xlabel("N_c")

@@ -68,7 +68,8 @@ def _pm(v, se) -> str:
 @click.option("--per-run", is_flag=True, help="one row per run (theta, its standard error, status), not per condition")
 @click.option("--min-cycles", type=int, default=2, show_default=True,
               help="fit only runs with N_U >= this (others are reported as 'too few cycles')")
-@click.option("--delta-f", type=float, default=0.1, show_default=True, help="liquefaction onset delta_f of eq. 4")
+@click.option("--delta-f", type=float, default=0.1, show_default=True,
+              help="liquefaction onset delta_f of eq. 4 (strain-controlled runs; a stress-controlled run's is its own)")
 @click.option("-o", "--figures", type=click.Path(), help="folder for the figures [./figures]")
 @click.option("--no-figures", is_flag=True, help="write no figures")
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
@@ -82,9 +83,9 @@ def fit_theta_cmd(path, per_run, min_cycles, delta_f, figures, no_figures, fmt):
     Figures: mean degradation curves with the law (Fig. 7), every run with its fitted law (Fig. 8).
 
     Stress-controlled runs (a campaign of CSR levels) hold their stress amplitude; their stiffness
-    degrades: theta is fitted to the stiffness degradation index delta_N = DA_1 / DA_N (Idriss et al.
-    1978), with each run's delta_f its own delta_N at N_U, per CSR level (--delta-f applies to
-    strain-controlled runs).
+    degrades: theta is fitted to the stiffness degradation index delta_N = E_sec,N / E_sec,1 (Idriss
+    et al. 1978; DA_1 / DA_N at a held amplitude) relative to its first cycle, with each run's
+    delta_f its own delta_N at N_U, per CSR level (--delta-f applies to strain-controlled runs).
     """
     _check_data_path(path)
     if min_cycles < 2:
@@ -92,7 +93,8 @@ def fit_theta_cmd(path, per_run, min_cycles, delta_f, figures, no_figures, fmt):
     if not 0 <= delta_f < 1:
         raise bad_input(f"--delta-f {delta_f:g}: allowed >= 0 and < 1")
     out = _figure_dir(figures, no_figures)
-    from ..analysis import fit_theta_campaign
+    from ..analysis import DELTA_F, fit_theta_campaign
+    from ..analysis.degradation import level_of
 
     rep = guard(fit_theta_campaign, path, delta_f=delta_f, min_cycles=min_cycles, figures=out)
     runs = rep.runs
@@ -114,10 +116,11 @@ def fit_theta_cmd(path, per_run, min_cycles, delta_f, figures, no_figures, fmt):
         emit_compact(records(runs), fmt, "theta per run")
         return
     rows = records(rep.conditions)
-    stress = bool(rep.conditions["csr"].notna().any())
+    stress = level_of(runs) == "csr"
     if stress:
-        note("stress-controlled runs: theta of the stiffness degradation index delta_N = DA_1 / DA_N, each "
-             "run's delta_f its own delta_N at N_U (the cycle of its criterion)")
+        note("stress-controlled runs: theta of the stiffness degradation index delta_N (the secant of a cycle over "
+             "the first's), each run's delta_f its own delta_N at N_U (the cycle of its criterion)"
+             + ("; --delta-f applies to strain-controlled runs" if delta_f != DELTA_F else ""))
     if fmt == "table":
         rows = [{"p0 kPa": r["p0_kPa"], **({"CSR": r["csr"]} if stress else {"eps %": r["strain_amp_pct"]}),
                  "runs": r["runs"], "fitted": r["fitted"],
