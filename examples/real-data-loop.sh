@@ -51,3 +51,17 @@ liqdem compare "$OUT/cal-$EFFECT" "${AT200[@]}" --per-test -o "$OUT/figures-200-
   | tee "$OUT/6-compare-200-with-effect.txt"
 liqdem compare "$OUT/cal-$EFFECT" "${AT100[@]}" --per-test -o "$OUT/figures-100-with-effect" 2>&1 \
   | tee "$OUT/7-compare-100-with-effect.txt"
+# 8. the drained curves alone, from the model with the effect, and what that point does to the N_U;
+#    then the same with the contact stiffness held (docs/real-data-loop.md, section 5)
+DRAINED=("builtin:leap2015:test_id=TC-*,e0=0.604")
+SHORT=(--cycles-factor 2 --max-cycles 60)
+liqdem calibrate "${DRAINED[@]}" -o "$OUT/cal-drained" --start "$OUT/cal-$EFFECT" --knobs E,friction,eta_r \
+  --max-evals 6 -q 2>&1 | tee "$OUT/8-calibrate-drained.txt"
+liqdem calibrate "${DRAINED[@]}" -o "$OUT/cal-drained-E" --start "$OUT/cal-$EFFECT" --knobs friction,eta_r \
+  --max-evals 5 -q 2>&1 | tee "$OUT/8-calibrate-drained-fixed-E.txt"
+for M in cal-drained cal-drained-E; do
+  liqdem compare "$OUT/$M" "${DRAINED[@]}" --per-test -o "$OUT/figures-drained-$M" 2>&1 \
+    | tee "$OUT/9-compare-drained-$M.txt"
+  liqdem compare "$OUT/$M" builtin:leap --per-test "${SHORT[@]}" -o "$OUT/figures-nu-$M" 2>&1 \
+    | tee "$OUT/9-compare-nu-$M.txt"
+done
