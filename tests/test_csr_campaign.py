@@ -93,7 +93,15 @@ def test_csr_campaign_report_and_regression(campaign, tmp_path):
     fit = fit if isinstance(fit, dict) else fit[0]
     assert fit["model"] == "csr" and fit["n"] == 4
     assert (tmp_path / "figs" / "csr_n_fits.png").exists()
-    res = liqdem("fit-theta", out, "--no-figures")
+    # theta of the stiffness degradation index per CSR level: every run counted, a fitted theta in bounds
+    res = liqdem("fit-theta", out, "--no-figures", "--format", "json")
+    assert res.returncode == 0 and "stiffness degradation index" in res.stderr, res.stderr
+    levels = json.loads(res.stdout)
+    assert sorted(r["csr"] for r in levels) == [0.45, 0.6] and sum(r["runs"] for r in levels) == 4
+    for r in levels:
+        assert r["fitted"] + r["censored"] + r["too_few_cycles"] + r["other"] == r["runs"]
+        assert not r["fitted"] or 0.05 <= r["theta_mean"] <= 10.0
+    res = liqdem("export-params", out, "-o", tmp_path / "p.toml")
     assert res.returncode == 2 and "stress-controlled" in res.stderr and "Traceback" not in res.stderr
 
 
