@@ -106,7 +106,7 @@ def one_case(effect: str, seed: int, args, out: Path) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--effects", default="hertz,saturation")
-    ap.add_argument("--seeds", type=int, default=5, help="data seeds 1 .. N")
+    ap.add_argument("--seeds", default="5", help="data seeds 1 .. N, or a list of them (4,5)")
     ap.add_argument("--specimens", type=int, default=4)
     ap.add_argument("--particles", type=int, default=300)
     ap.add_argument("--tolerance", type=float, default=0.005, help="void-ratio tolerance of the specimens")
@@ -115,8 +115,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
+    seeds = [int(v) for v in args.seeds.split(",")] if "," in args.seeds else list(range(1, int(args.seeds) + 1))
     for effect in args.effects.split(","):
-        for seed in range(1, args.seeds + 1):
+        for seed in seeds:
             row = one_case(effect, seed, args, args.out)
             rows.append(row)
             print(json.dumps(row), flush=True)
