@@ -70,13 +70,13 @@ def one_case(effect: str, seed: int, args, out: Path) -> dict:
     param, value, synth = CASES[effect]
     dem = ["--particles", args.particles, "--void-ratio-tolerance", args.tolerance, "--rate-factor", 10]
     work = ["--workers", args.workers] if args.workers else []
-    case = out / f"{effect}-s{seed}"
+    case = out / (f"{effect}-s{seed}" + (f"-m{args.model_seed}" if args.model_seed != 1 else ""))
     data, base, withit = case / "data", case / "base", case / "with"
     files = [data / "cyclic.csv", data / "monotonic.csv"]
     if not (data / "truth.toml").exists():
         liqdem("synth", "--level", "dem", "-o", data, "--force", *dem, "--specimens", args.specimens,
                "--seed", 100 * seed, "--effect", f"{effect}:{param}={value}", *synth, *work)
-    model = [*dem, "--specimens", args.specimens, "--seed", 1]
+    model = [*dem, "--specimens", args.specimens, "--seed", args.model_seed]
     if not complete(base):  # a calibration interrupted before resumes
         liqdem("calibrate", *files, "-o", base, *model, "--knobs", "E", "--max-evals", 4, "-q", *work)
     text = liqdem("diagnose", base, *files, "--format", "csv", *work)
@@ -108,6 +108,8 @@ def main(argv=None) -> int:
     ap.add_argument("--effects", default="hertz,saturation")
     ap.add_argument("--seeds", default="5", help="data seeds 1 .. N, or a list of them (4,5)")
     ap.add_argument("--specimens", type=int, default=4)
+    ap.add_argument("--model-seed", type=int, default=1,
+                    help="first seed of the model's specimens (seeds 1 .. specimens by default, for every data seed)")
     ap.add_argument("--particles", type=int, default=300)
     ap.add_argument("--tolerance", type=float, default=0.005, help="void-ratio tolerance of the specimens")
     ap.add_argument("--workers", type=int, default=None)
