@@ -84,8 +84,8 @@ def fit_theta_campaign(path, delta_f: float = DELTA_F, min_cycles: int = 2,
 
     Strain-controlled triaxial runs are fitted on their strength degradation index delta_s (eq. 4 with
     ``delta_f``), a campaign of stress-controlled runs (CSR levels, triaxial or simple shear) on their
-    stiffness degradation index delta_N = DA_1 / DA_N with each run's own delta_f
-    (:mod:`liqdem.analysis.degradation`); one folder holds one kind."""
+    stiffness degradation index delta_N = E_sec,N / E_sec,1 relative to its first cycle, ending at
+    each run's own delta_N at N_U (:mod:`liqdem.analysis.degradation`); one folder holds one kind."""
     table = load_campaign(path, loading="any")
     if (decided(table)["control"] == "stress").any():
         stress_controlled(table, path, "theta statistics group by one loading level: a folder of "

@@ -224,6 +224,8 @@ def fit_theta(n_c, delta, n_u, delta_f: float = DELTA_F, bounds=THETA_BOUNDS) ->
 RUN_FIT_COLUMNS = ["run_id", "p0_kPa", "strain_amp_pct", "csr", "N_U", "status", "n_points", "theta",
                    "theta_se", "rmse", "reference", "index", "delta_f"]
 STRENGTH, STIFFNESS = "strength delta_s", "stiffness delta_N"
+MIXED = ("a table of strain- and stress-controlled runs together: theta statistics group by one loading level, "
+         "the strain amplitude or the CSR")
 # a stress-controlled cycles table: double-amplitude strain and the stress range of each cycle
 STIFFNESS_COLUMNS = {"triaxial": ("eps_double_amplitude_pct", "q_max_kPa", "q_min_kPa"),
                      "simple shear": ("gamma_double_amplitude_pct", "tau_max_kPa", "tau_min_kPa")}
@@ -250,7 +252,7 @@ def _fit_stiffness(cyc: pd.DataFrame, n_u: int, min_cycles: int, bounds) -> dict
     """theta of a stress-controlled run from its stiffness degradation index (module docstring):
     relative to its first cycle (:func:`fit_theta_relative`, from the cycles 1 < N_c < N_U, so
     N_U >= 3), delta_f the run's delta_N at N_U."""
-    out = {"index": STIFFNESS, "reference": "first cycle", "n_points": int(len(cyc))}
+    out = {"index": STIFFNESS, "reference": "first cycle"}
     try:
         delta = stiffness_index(cyc).to_numpy(dtype=float)
     except ValueError:
@@ -280,8 +282,7 @@ def stress_table(table: pd.DataFrame) -> bool:
         return False
     kinds = set(decided(table)["control"].astype(str))
     if {"stress", "strain"} <= kinds:
-        raise DataError("a table of strain- and stress-controlled runs together: theta statistics group by one "
-                        "loading level, the strain amplitude or the CSR")
+        raise DataError(MIXED)
     return kinds == {"stress"}
 
 
@@ -357,8 +358,7 @@ def level_of(fits: pd.DataFrame) -> str:
 
     kinds = set(fits["index"]) if "index" in fits.columns else {STRENGTH}
     if len(kinds) > 1:
-        raise DataError("a table of strain- and stress-controlled runs together: theta statistics group by one "
-                        "loading level, the strain amplitude or the CSR")
+        raise DataError(MIXED)
     return "csr" if kinds == {STIFFNESS} else "strain_amp_pct"
 
 

@@ -94,7 +94,7 @@ def fit_theta_cmd(path, per_run, min_cycles, delta_f, figures, no_figures, fmt):
         raise bad_input(f"--delta-f {delta_f:g}: allowed >= 0 and < 1")
     out = _figure_dir(figures, no_figures)
     from ..analysis import DELTA_F, fit_theta_campaign
-    from ..analysis.degradation import level_of
+    from ..analysis.degradation import STRENGTH, level_of
 
     rep = guard(fit_theta_campaign, path, delta_f=delta_f, min_cycles=min_cycles, figures=out)
     runs = rep.runs
@@ -107,7 +107,7 @@ def fit_theta_cmd(path, per_run, min_cycles, delta_f, figures, no_figures, fmt):
     if bound:
         note(f"{bound} runs with theta at a bound of the fit (0.05 or 10), kept in the statistics")
     first = int(((runs["reference"] == "first cycle") & runs["status"].isin(["fitted", "at bound"]) &
-                 runs["index"].str.startswith("strength")).sum())
+                 (runs["index"] == STRENGTH)).sum())
     if first:
         note(f"{first} runs give delta_s relative to their first cycle (delta_s(1) = 1); the paper's reference "
              f"is the monotonic backbone (liqdem cyclic --reference)")
