@@ -18,7 +18,8 @@ a user would:
 
 A case passes when the effect is named first, significant and physical, the error with it is
 within 1.25x the noise floor, and the fitted parameter is within its stated uncertainty (twice the
-standard error of steps.csv) of the truth. One line per case, and a summary per effect.
+standard error of steps.csv, the fit's and the model specimens' parts together) of the truth. One
+line per case, and a summary per effect.
 Every DEM run goes through ``--workers`` (all cores by default); the folders stay under ``--out``
 (a rerun resumes: calibrations and DEM runs done are read back).
 """
@@ -88,12 +89,17 @@ def one_case(effect: str, seed: int, args, out: Path) -> dict:
     row["rms_before"] = float(pd.read_csv(base / "steps.csv")["rms_after"].iloc[-1])
     if named:
         suggested = float(first["suggested"])
+        if complete(withit) and "se_specimens" not in pd.read_csv(withit / "steps.csv"):
+            # fitted before the interval held the model's specimens: fitted again from its runs (read back)
+            from liqdem.store import RunDir
+
+            RunDir(withit).update(status="running")
         if not complete(withit):
             liqdem("calibrate", *files, "-o", withit, "--start", base, "--knobs", "E", "--with",
                    f"{effect}:{param}={suggested:.4g}", "--max-evals", 6, "-q", *work)
         steps = pd.read_csv(withit / "steps.csv")
         row["rms_after"] = float(steps["rms_after"].iloc[-1])
-        m = re.search(rf"{effect}\.{param} = ([-0-9.e+]+)(?: \(± ([-0-9.e+]+)\))?", steps["values"].iloc[-1])
+        m = re.search(rf"{effect}\.{param} = ([-0-9.e+]+)(?: \(± ([-0-9.e+]+))?", steps["values"].iloc[-1])
         row["fitted"] = float(m.group(1)) if m else float("nan")
         row["se"] = float(m.group(2)) if m and m.group(2) else float("nan")
         row["floor"] = noise_floor(data, withit, {f"{effect}.{param}": value}, case / "truth", args.workers)
@@ -117,7 +123,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
-    seeds = [int(v) for v in args.seeds.split(",")] if "," in args.seeds else list(range(1, int(args.seeds) + 1))
+    seeds = [int(v) for v in args.seeds.split(",") if v] if "," in args.seeds else list(range(1, int(args.seeds) + 1))
     for effect in args.effects.split(","):
         for seed in seeds:
             row = one_case(effect, seed, args, args.out)

@@ -246,6 +246,9 @@ def test_an_ensemble_scales_the_residuals_of_a_calibration():
         def observe(self, values, purpose="point", tests=None):
             return super().observe(values, purpose, tests).assign(spread=0.02)
 
+        def observe_specimens(self, values, tests=None):
+            return [super(Ensemble, self).observe(values, "specimens", tests) for _ in range(3)]
+
     measured = pd.DataFrame({"test_id": "m", "observable": "q_backbone_kPa", "x": [0.1, 0.2],
                              "measured": [110.0, 220.0]})
     steps = [K.Step("E", ["E"], ["q_backbone_kPa"])]
@@ -255,6 +258,61 @@ def test_an_ensemble_scales_the_residuals_of_a_calibration():
     assert cal.start["weighted"].to_numpy() == pytest.approx([math.log(1.1) / scale] * 2)
     given = K.calibrate(Ensemble(), measured, {"E": 6e8}, steps, sigma={"q_backbone_kPa": 0.1}, max_evals=20)
     assert given.sigma["q_backbone_kPa"] == 0.1  # a scale given stays
+
+
+class _Specimens(_FakeEvaluator):
+    """k specimens whose backbone q is 100 sqrt(E / 6e8) times each one's own factor: the ensemble's
+    observable is the mean of ln q."""
+
+    def __init__(self, factors):
+        super().__init__()
+        self.factors = np.asarray(factors, float)
+        self.settings = K.Settings(specimens=len(factors))
+
+    def _one(self, values, f):
+        q = 100.0 * math.sqrt(values["E"] / 6e8) * f
+        return pd.DataFrame({"test_id": "m", "observable": "q_backbone_kPa", "x": [0.1, 0.2], "model": [q, 2 * q],
+                             "censored": False, "spread": float(np.std(np.log(self.factors), ddof=1))})
+
+    def observe(self, values, purpose="point", tests=None):
+        self.evaluations += 1
+        return self._one(values, float(np.exp(np.mean(np.log(self.factors)))))
+
+    def observe_specimens(self, values, tests=None):
+        return [self._one(values, f) for f in self.factors]
+
+
+def test_specimen_part_of_the_uncertainty_by_hand():
+    # ln q = 0.5 ln E + ln f: the fitted ln E moves by -2 ln f with the specimens' mean, so its standard
+    # error over draws of k specimens is 2 sd(ln f) / sqrt(k); the residuals at the fit are zero (the
+    # fit's own part is nil), and the two points of a specimen move together (not sqrt(2) smaller)
+    factors = [0.95, 1.0, 1.08, 1.02]
+    measured = pd.DataFrame({"test_id": "m", "observable": "q_backbone_kPa", "x": [0.1, 0.2],
+                             "measured": [110.0, 220.0]})
+    cal = K.calibrate(_Specimens(factors), measured, {"E": 6e8}, [K.Step("E", ["E"], ["q_backbone_kPa"])],
+                      max_evals=20)
+    row = cal.steps.iloc[0]
+    want = 2 * np.std(np.log(factors), ddof=1) / math.sqrt(len(factors))
+    assert float(row["se_specimens"]) == pytest.approx(want, rel=1e-2)
+    assert float(row["se_fit"]) < 1e-3 * want
+    assert float(row["se"]) == pytest.approx(math.hypot(float(row["se_fit"]), want), rel=1e-2)
+    assert "fit " in row["values"] and "specimens " in row["values"]
+    # one specimen: no specimen part, the interval as before
+    one = K.calibrate(_FakeEvaluator(), measured, {"E": 6e8}, [K.Step("E", ["E"], ["q_backbone_kPa"])], max_evals=20)
+    assert one.steps.iloc[0]["se_specimens"] == "nan" and "specimens" not in one.steps.iloc[0]["values"]
+
+
+def test_specimen_covariance_is_the_knob_scatter_over_specimens():
+    # per-specimen residuals r_s = a - J d_s (each specimen shifts the knobs by d_s): the covariance is
+    # that of the mean of the d_s
+    rng = np.random.default_rng(0)
+    J = rng.normal(size=(7, 2))
+    d = rng.normal(size=(5, 2))
+    a = rng.normal(size=7)
+    cov = K.specimen_covariance(J, [a - J @ ds for ds in d])
+    assert cov == pytest.approx(np.cov(d.T) / 5, rel=1e-9, abs=1e-12)
+    with pytest.raises(ValueError):
+        K.specimen_covariance(J, [a])
 
 
 def test_n_u_bounds_and_integers():

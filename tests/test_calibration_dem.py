@@ -80,7 +80,7 @@ def _case(tmp_path, effect, param, value, synth_args):
     text = _cli("calibrate", *_files(data), "-o", withit, "--start", base, "--knobs", "E",
                 "--with", f"{effect}:{param}={float(first['suggested']):.4g}", "--max-evals", 6, "-q")
     steps = pd.read_csv(withit / "steps.csv")
-    m = re.search(rf"{effect}\.{param} = ([-0-9.e+]+) \(± ([-0-9.e+]+)\)", steps["values"].iloc[-1])
+    m = re.search(rf"{effect}\.{param} = ([-0-9.e+]+) \(± ([-0-9.e+]+)", steps["values"].iloc[-1])
     assert m, steps["values"].iloc[-1]
     baseline = pd.read_csv(base / "steps.csv").iloc[-1]
     before, after = float(baseline["rms_after"]), float(steps["rms_after"].iloc[-1])

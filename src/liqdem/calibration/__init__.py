@@ -30,6 +30,7 @@ from .fit import (
     noise_floor,
     paper_steps,
     residuals,
+    specimen_covariance,
     summary_by_observable,
 )
 from .plan import (
@@ -59,6 +60,6 @@ __all__ = [
     "CalibrationError", "DemDiagnosis", "Evaluator", "Knob", "PlanTest", "RunFailed", "Settings", "Step", "apply",
     "calibrate", "candidates_of", "criteria", "diagnose_dem", "ensemble_sigma", "is_physical", "knob",
     "measured_observables", "n_criterion_continuous", "n_u_continuous",
-    "noise_floor", "paper_steps", "plan_of", "residuals", "short_hash",
+    "noise_floor", "paper_steps", "plan_of", "residuals", "short_hash", "specimen_covariance",
     "summary_by_observable", "synthesize", "synthetic_plan", "transform", "values_of",
 ]

@@ -363,6 +363,19 @@ class Evaluator:
         self.save_records()
         return frames
 
+    def observe_specimens(self, values: dict, tests=None) -> list[pd.DataFrame]:
+        """The observables at ``values`` of each specimen alone: one frame per seed, with the columns of
+        :meth:`observe`'s. Meant for a point already evaluated, whose runs are read back; it counts no
+        evaluation and adds no record (a run not made yet is made, as by :meth:`observe`)."""
+        plan = [t for t in self.plan if tests is None or t.test_id in tests]
+        seeds = [self.settings.seed + j for j in range(self.settings.specimens)]
+        recs = iter(self.run_tests([(values, test, seed, "specimens") for test in plan for seed in seeds]))
+        rows: list[list[dict]] = [[] for _ in seeds]
+        for test in plan:
+            for j, r in enumerate([next(recs) for _ in seeds]):
+                rows[j] += self._point_rows(test, [r])
+        return [pd.DataFrame(r, columns=["test_id", "observable", "x", "model", "censored", "spread"]) for r in rows]
+
     @staticmethod
     def _point_rows(test: PlanTest, recs: list[dict]) -> list[dict]:
         """The test's observables: the mean over its specimens (of ln for the ln-ratio observables) and

@@ -176,6 +176,11 @@ def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, s
 
     tests = set(sel["test_id"])  # an evaluation runs only the tests of the step's observables
 
+    def weighted(obs: pd.DataFrame) -> np.ndarray:
+        r = residuals(sel, obs, sigma)
+        r = sel[["test_id", "observable", "x"]].merge(r, on=["test_id", "observable", "x"], how="left")
+        return r["weighted"].to_numpy(float)
+
     def resid_many(xs, purposes) -> list[np.ndarray]:
         keys = [tuple(np.round(np.asarray(x, float), 12)) for x in xs]
         todo = {}
@@ -183,9 +188,7 @@ def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, s
             if key not in cache and key not in todo:
                 todo[key] = (vals(x), purpose)
         for key, obs in zip(todo, ev.observe_many(list(todo.values()), tests), strict=True):
-            r = residuals(sel, obs, sigma)
-            r = sel[["test_id", "observable", "x"]].merge(r, on=["test_id", "observable", "x"], how="left")
-            cache[key] = r["weighted"].to_numpy(float)
+            cache[key] = weighted(obs)
         return [cache[key] for key in keys]
 
     def resid(x, purpose="point") -> np.ndarray:
@@ -215,20 +218,58 @@ def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, s
     after = criteria(resid(sol.x), k_after)
     new = vals(sol.x)
     se = [math.nan] * len(knobs)
+    se_spec = [math.nan] * len(knobs)
     try:
         J = jac(sol.x)
         cov = np.linalg.inv(J.T @ J) * after["SSR"] / max(after["n"] - len(knobs), 1)
         se = [float(math.sqrt(max(cov[j, j], 0.0))) * k.step for j, k in enumerate(knobs)]
+        if ev.settings.specimens > 1:
+            spec = specimen_covariance(J, [weighted(o) for o in ev.observe_specimens(new, tests)])
+            se_spec = [float(math.sqrt(max(spec[j, j], 0.0))) * k.step for j, k in enumerate(knobs)]
     except np.linalg.LinAlgError:
         pass
     row = {"step": step.name, "knobs": ", ".join(step.knobs), "observables": ", ".join(step.observables),
            "n": after["n"], "rms_before": before["rms"], "rms_after": after["rms"], "AIC_before": before["AIC"],
            "AIC_after": after["AIC"], "BIC_before": before["BIC"], "BIC_after": after["BIC"],
            "evaluations": ev.evaluations - evaluations0, "nfev": int(sol.nfev), "status": sol.message,
-           "values": ", ".join(f"{k.name} = {_fmt(new[k.name])}" + (f" (± {_fmt(s)}{' in ln' if k.log else ''})"
-                                                                    if np.isfinite(s) else "")
-                               for k, s in zip(knobs, se, strict=True))}
+           "values": ", ".join(f"{k.name} = {_fmt(new[k.name])}" + _uncertainty(k, s, s2)
+                               for k, s, s2 in zip(knobs, se, se_spec, strict=True)),
+           "se": ", ".join(_fmt(v) for v in se), "se_fit": ", ".join(_fmt(v) for v in se),
+           "se_specimens": ", ".join(_fmt(v) for v in se_spec)}
+    if ev.settings.specimens > 1:
+        row["se"] = ", ".join(_fmt(math.hypot(a, b)) for a, b in zip(se, se_spec, strict=True))
     return new, row
+
+
+def specimen_covariance(J: np.ndarray, per_specimen: list[np.ndarray]) -> np.ndarray:
+    """Covariance of the fitted knobs (in the optimiser's units) from which specimens the model ran on.
+
+    ``per_specimen``: the weighted residuals at the fit with each of the model's k specimens alone
+    (the same seeds in every test). The ensemble's mean residual is their mean (of ln, for the ln
+    observables), so its covariance over draws of k specimens is D D^T / (k (k - 1)), D the
+    specimens' deviations from the mean: the points of one test, and the tests sharing a seed,
+    covary as the specimens make them. Linearised at the fit, the knobs move by -J^+ (r - r_fit), so
+    their covariance is J^+ C J^+^T. With common random numbers the Jacobian holds no specimen
+    noise, but the minimum does: this is that part, which the fit's own standard error (from the
+    residuals' size, taken as independent) does not hold."""
+    R = np.nan_to_num(np.column_stack(per_specimen))
+    k = R.shape[1]
+    if k < 2:
+        raise ValueError("a specimen covariance needs two specimens or more")
+    D = R - R.mean(axis=1, keepdims=True)
+    P = np.linalg.pinv(J)
+    return P @ (D @ D.T / (k * (k - 1))) @ P.T
+
+
+def _uncertainty(k, se: float, se_spec: float) -> str:
+    """The interval text of a fitted knob: its standard error, and where the model has several specimens
+    the total of the fit's and the specimens' parts."""
+    ln = " in ln" if k.log else ""
+    if not np.isfinite(se):
+        return ""
+    if not np.isfinite(se_spec):
+        return f" (± {_fmt(se)}{ln})"
+    return f" (± {_fmt(math.hypot(se, se_spec))}{ln}: fit {_fmt(se)}, specimens {_fmt(se_spec)})"
 
 
 def _fmt(v: float) -> str:
