@@ -315,6 +315,39 @@ def test_specimen_covariance_is_the_knob_scatter_over_specimens():
         K.specimen_covariance(J, [a])
 
 
+def test_covariances_of_steps_combine_later_over_earlier():
+    first = np.array([[0.04, 0.01], [0.01, 0.09]])
+    cov = K.combine_covariances([(["E", "friction"], first), (["eta_r"], np.array([[0.0004]])),
+                                 (["friction"], np.array([[0.25]]))])
+    assert cov["knobs"] == ["E", "friction", "eta_r"]
+    # friction refitted alone: its row and column from the last step, E's variance kept
+    assert np.array(cov["matrix"]) == pytest.approx(np.diag([0.04, 0.25, 0.0004]))
+
+
+class _Censored(_FakeEvaluator):
+    """q proportional to E**0.5 and an N_U that is a lower bound (a test that had not liquefied)."""
+
+    def observe(self, values, purpose="point", tests=None):
+        f = super().observe(values, purpose, tests)
+        return pd.concat([f, pd.DataFrame({"test_id": "c", "observable": ["N_U"], "x": [0.0], "model": [60.0],
+                                           "censored": [True]})], ignore_index=True)
+
+
+def test_prediction_intervals_by_the_delta_method():
+    # ln q = 0.5 ln E + c: with var(ln E) = 0.04 the se of ln q is 0.5 * 0.2 = 0.1, exactly (linear in ln)
+    ev = _Censored()
+    obs, band = K.prediction_intervals(ev, {"E": 6e8}, {"knobs": ["E"], "matrix": [[0.04]]})
+    assert ev.evaluations == 2  # the point and one per knob
+    q = band.loc[band["observable"] == "q_backbone_kPa"]
+    assert q["se_model"].to_numpy() == pytest.approx([0.1, 0.1], rel=1e-9)
+    model = obs.loc[obs["observable"] == "q_backbone_kPa", "model"].to_numpy()
+    z = 1.959963984540054
+    assert q["model_lo"].to_numpy() == pytest.approx(model * math.exp(-0.1 * z))
+    assert q["model_hi"].to_numpy() == pytest.approx(model * math.exp(0.1 * z))
+    n = band.loc[band["observable"] == "N_U"].iloc[0]
+    assert math.isnan(n["model_lo"]) and math.isnan(n["se_model"])  # a lower bound: no interval
+
+
 def test_n_u_bounds_and_integers():
     measured = pd.DataFrame({"test_id": ["a", "b"], "observable": ["N_U", "N_U"], "x": [0.0, 0.0],
                              "measured": [20.0, 5.0]})

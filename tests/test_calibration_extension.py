@@ -17,6 +17,7 @@ from helpers import assert_one_error_line
 from liqdem import calibration as K
 from liqdem import measurements as M
 from liqdem.calibration.evaluator import Evaluator
+from liqdem.calibration.plan import interp_curve
 from liqdem.cli import main
 from liqdem.config import Config
 
@@ -136,3 +137,31 @@ def test_dem_compare_of_an_extension_curve(calibration, tmp_path):
     assert (table["x"] < 0).all() and (table["measured"] < 0).all() and (table["model"] < 0).all()
     assert np.isfinite(table["error"]).all()
     assert (tmp_path / "fig" / "dem_compare.png").stat().st_size > 0
+
+
+def test_dem_compare_intervals_follow_the_calibrations_covariance(calibration, tmp_path):
+    """compare --intervals: each backbone point's se is |d ln q / d ln E| times the calibration's se of
+    ln E (its recorded covariance, one knob), d ln q / d ln E from the run at E e^0.1 on the same
+    specimen; the interval holds the model."""
+    import tomllib
+
+    cal = calibration / "cal"
+    cov = tomllib.loads((cal / "run.toml").read_text())["calibration"]["covariance"]
+    assert cov["knobs"] == ["E"] and cov["matrix"][0][0] > 0
+    res = CliRunner().invoke(main, ["compare", str(cal), str(calibration / "compression.csv"), "--per-test",
+                                    "--intervals", "--format", "csv", "--no-figures"])
+    assert res.exit_code == 0, res.output
+    table = pd.read_csv(io.StringIO(res.stdout))
+    assert (table["model_lo"] < table["model"]).all() and (table["model"] < table["model_hi"]).all()
+    evaluations = pd.read_csv(cal / "evaluations.csv")
+    (run,) = evaluations.loc[evaluations["purpose"] == "interval E", "run_dir"]
+    shifted = pd.read_csv(cal / run / "timeseries.csv")
+    points = table["x"].to_numpy(float)
+    q1 = interp_curve(points, shifted["eps_zz_pct"].to_numpy(float), shifted["q_kPa"].to_numpy(float))
+    slope = np.abs(np.log(q1 / table["model"].to_numpy(float))) / 0.1
+    assert table["se_model"].to_numpy() == pytest.approx(slope * math.sqrt(cov["matrix"][0][0]), rel=1e-6)
+
+
+def test_compare_intervals_need_a_calibration_with_a_covariance(calibration, tmp_path):
+    res = CliRunner().invoke(main, ["compare", "builtin:table7", "builtin:paper", "--intervals", "--no-figures"])
+    assert_one_error_line(res, "--intervals")

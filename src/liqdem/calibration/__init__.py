@@ -25,10 +25,12 @@ from .fit import (
     Calibration,
     Step,
     calibrate,
+    combine_covariances,
     criteria,
     ensemble_sigma,
     noise_floor,
     paper_steps,
+    prediction_intervals,
     residuals,
     specimen_covariance,
     summary_by_observable,
@@ -57,9 +59,9 @@ from .synthesize import synthesize
 
 __all__ = [
     "BACKBONE_FRACTIONS", "BASE_KNOBS", "EVAL_COLUMNS", "FIRST_CYCLE", "SIGMA", "SIGMA_FLOOR", "Calibration",
-    "CalibrationError", "DemDiagnosis", "Evaluator", "Knob", "PlanTest", "RunFailed", "Settings", "Step", "apply",
-    "calibrate", "candidates_of", "criteria", "diagnose_dem", "ensemble_sigma", "is_physical", "knob",
-    "measured_observables", "n_criterion_continuous", "n_u_continuous",
-    "noise_floor", "paper_steps", "plan_of", "residuals", "short_hash", "specimen_covariance",
+    "CalibrationError", "DemDiagnosis", "Evaluator", "Knob", "PlanTest", "RunFailed", "Settings", "Step",
+    "apply", "calibrate", "candidates_of", "combine_covariances", "criteria", "diagnose_dem", "ensemble_sigma",
+    "is_physical", "knob", "measured_observables", "n_criterion_continuous", "n_u_continuous", "noise_floor",
+    "paper_steps", "plan_of", "prediction_intervals", "residuals", "short_hash", "specimen_covariance",
     "summary_by_observable", "synthesize", "synthetic_plan", "transform", "values_of",
 ]

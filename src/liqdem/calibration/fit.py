@@ -147,6 +147,25 @@ class Calibration:
     residuals: pd.DataFrame  # every observable at the fitted values
     start: pd.DataFrame  # every observable at the start values
     sigma: dict[str, float]  # the residual scales used (given, else from the ensemble, else SIGMA's)
+    covariance: dict  # {"knobs": [...], "matrix": [[...]]} of the fitted knobs (combine_covariances)
+
+
+def combine_covariances(blocks: list[tuple[list[str], np.ndarray]]) -> dict:
+    """The covariance of every knob fitted, from the steps' own (knobs, matrix in the knobs' units), in
+    their order: a knob fitted again takes its later step's row and column, and knobs of different
+    steps are taken as uncorrelated (each step holds the others fixed). NaN where a step had no
+    standard error."""
+    names: list[str] = []
+    for knobs, _ in blocks:
+        names += [n for n in knobs if n not in names]
+    at = {n: i for i, n in enumerate(names)}
+    out = np.zeros((len(names), len(names)))
+    for knobs, m in blocks:
+        idx = [at[n] for n in knobs]
+        out[idx, :] = 0.0
+        out[:, idx] = 0.0
+        out[np.ix_(idx, idx)] = np.asarray(m, float)
+    return {"knobs": names, "matrix": out.tolist()}
 
 
 def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, sigma, max_evals: int,
@@ -219,15 +238,20 @@ def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, s
     new = vals(sol.x)
     se = [math.nan] * len(knobs)
     se_spec = [math.nan] * len(knobs)
+    total = np.full((len(knobs), len(knobs)), np.nan)
     try:
         J = jac(sol.x)
         cov = np.linalg.inv(J.T @ J) * after["SSR"] / max(after["n"] - len(knobs), 1)
+        total = cov.copy()
         se = [float(math.sqrt(max(cov[j, j], 0.0))) * k.step for j, k in enumerate(knobs)]
         if ev.settings.specimens > 1:
             spec = specimen_covariance(J, [weighted(o) for o in ev.observe_specimens(new, tests)])
+            total = total + spec
             se_spec = [float(math.sqrt(max(spec[j, j], 0.0))) * k.step for j, k in enumerate(knobs)]
     except np.linalg.LinAlgError:
         pass
+    steps_of = np.array([k.step for k in knobs])
+    total = total * np.outer(steps_of, steps_of)  # in the knobs' own units (ln for a ln-fitted one)
     row = {"step": step.name, "knobs": ", ".join(step.knobs), "observables": ", ".join(step.observables),
            "n": after["n"], "rms_before": before["rms"], "rms_after": after["rms"], "AIC_before": before["AIC"],
            "AIC_after": after["AIC"], "BIC_before": before["BIC"], "BIC_after": after["BIC"],
@@ -238,7 +262,7 @@ def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, s
            "se_specimens": ", ".join(_fmt(v) for v in se_spec)}
     if ev.settings.specimens > 1:
         row["se"] = ", ".join(_fmt(math.hypot(a, b)) for a, b in zip(se, se_spec, strict=True))
-    return new, row
+    return new, row, total
 
 
 def specimen_covariance(J: np.ndarray, per_specimen: list[np.ndarray]) -> np.ndarray:
@@ -272,6 +296,47 @@ def _uncertainty(k, se: float, se_spec: float) -> str:
     return f" (± {_fmt(math.hypot(se, se_spec))}{ln}: fit {_fmt(se)}, specimens {_fmt(se_spec)})"
 
 
+def prediction_intervals(ev: Evaluator, values: dict, covariance: dict, purpose: str = "compare",
+                         level: float = 0.95) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The model's observables at ``values`` and their intervals from the fitted knobs' ``covariance``
+    (:func:`combine_covariances`' record): each knob is moved by its finite-difference step on the
+    same specimens (one evaluation per knob, all on the executor at once), the gradient g of each
+    observable (in ln for the ln-ratio observables) is taken from the differences, and its standard
+    error is sqrt(g C g^T) (the delta method). Returns (the observation at ``values``, one row per
+    test, observable and x with ``se_model``, ``model_lo`` and ``model_hi`` at ``level``). A DEM test
+    that had not liquefied gives a lower bound of N_U, with no interval."""
+    from scipy.stats import norm
+
+    names = list(covariance["knobs"])
+    C = np.asarray(covariance["matrix"], float).reshape(len(names), len(names))
+    points, steps = [(dict(values), purpose)], []
+    for n in names:
+        k = knob(n)
+        h = k.step if k.from_x(1.0, values[n]) <= k.hi else -k.step
+        shifted = dict(values)
+        shifted[n] = k.from_x(h / k.step, values[n])
+        points.append((shifted, f"interval {n}"))
+        steps.append(h)
+    frames = ev.observe_many(points)
+    base = frames[0]
+    keys = ["test_id", "observable", "x"]
+    G = np.empty((len(base), len(names)))
+    t0 = np.array([transform(o, np.array([v]))[0] for o, v in zip(base["observable"], base["model"], strict=True)])
+    for j, f in enumerate(frames[1:]):
+        m = base[keys].merge(f[keys + ["model"]], on=keys, how="left")["model"].to_numpy(float)
+        t1 = np.array([transform(o, np.array([v]))[0] for o, v in zip(base["observable"], m, strict=True)])
+        G[:, j] = (t1 - t0) / steps[j]
+    se = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", G, C, G), 0.0))
+    z = float(norm.ppf(0.5 + level / 2))
+    ln = np.array([SIGMA[o][0] == "ln ratio" for o in base["observable"]])
+    lo = np.where(ln, base["model"] * np.exp(-z * se), base["model"] - z * se)
+    hi = np.where(ln, base["model"] * np.exp(z * se), base["model"] + z * se)
+    cens = base["censored"].fillna(False).astype(bool).to_numpy()
+    out = base[keys].assign(se_model=np.where(cens, np.nan, se), model_lo=np.where(cens, np.nan, lo),
+                            model_hi=np.where(cens, np.nan, hi))
+    return base, out
+
+
 def _fmt(v: float) -> str:
     return f"{v:.4g}"
 
@@ -293,13 +358,15 @@ def calibrate(ev: Evaluator, measured: pd.DataFrame, values: dict, steps: list[S
     # given (--sigma) stays
     sigma = ensemble_sigma(start_obs, ev.settings.specimens) | dict(sigma or {})
     start = residuals(measured, start_obs, sigma)
+    blocks = []
     for step in steps:
-        values, row = _fit_step(ev, measured, values, step, sigma, max_evals, len(fitted),
-                                len(fitted | set(step.knobs)))
+        values, row, cov = _fit_step(ev, measured, values, step, sigma, max_evals, len(fitted),
+                                     len(fitted | set(step.knobs)))
         fitted |= set(step.knobs)
         rows.append(row)
+        blocks.append((step.knobs, cov))
         if on_step:
             on_step(row)
     final = residuals(measured, ev.observe(values, "final"), sigma)
     return Calibration(values, pd.DataFrame(rows), final, start,
-                       {k: v[1] for k, v in SIGMA.items()} | dict(sigma or {}))
+                       {k: v[1] for k, v in SIGMA.items()} | dict(sigma or {}), combine_covariances(blocks))

@@ -350,7 +350,7 @@ def calibrate_cmd(measurements, output, config_path, sets, start, with_effects, 
     run.finish({"n": after["n"], "rms_before": before["rms"], "rms_after": after["rms"], "BIC_before": before["BIC"],
                 "BIC_after": after["BIC"], "AIC_before": before["AIC"], "AIC_after": after["AIC"], **cost},
                calibration={"base": base, "values": cal.values, "settings": asdict(sets_done), "fitted": fitted,
-                            "sigma": cal.sigma, "plan": [asdict(t) for t in plan],
+                            "sigma": cal.sigma, "covariance": cal.covariance, "plan": [asdict(t) for t in plan],
                             **({"converged": verdict} if verdict else {}), **density_record},
                by_observable=records(by_obs))
     _echo(f"weighted rms {before['rms']:.3g} -> {after['rms']:.3g} over all {after['n']} observables; AIC "
@@ -450,15 +450,26 @@ def _at_measurements(model_spec, measurements, kind, columns, units, executor=No
 
 
 def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, figures=None, workers=None,
-                scheduler=None, cycles=None) -> None:
-    """``liqdem compare CALIBRATION MEASUREMENTS``: the DEM model run at the measured tests."""
+                scheduler=None, cycles=None, intervals=False) -> None:
+    """``liqdem compare CALIBRATION MEASUREMENTS``: the DEM model run at the measured tests; with
+    ``intervals`` the 95 % intervals of its observables from the fitted knobs' covariance."""
     from .. import calibration as K
 
+    covariance = None
+    if intervals:
+        covariance = _open_calibration(model_spec)[-1]["calibration"].get("covariance")
+        if not covariance or not covariance.get("knobs"):
+            raise bad_input(f"--intervals: the calibration {model_spec} records no covariance of its knobs (it "
+                            "was fitted before liqdem recorded one, or fitted none); calibrate again into a new folder")
     executor = executor_of(workers, scheduler)
     try:
         values, fitted, sig, cfg, meas, plan, measured, ev = _at_measurements(model_spec, measurements, kind,
                                                                               columns, units, executor, cycles)
-        res = K.residuals(measured, _run(ev.observe, values, "compare"), sig)
+        if covariance is None:
+            res = K.residuals(measured, _run(ev.observe, values, "compare"), sig)
+        else:
+            obs, band = _run(K.prediction_intervals, ev, values, covariance)
+            res = K.residuals(measured, obs, sig).merge(band, on=["test_id", "observable", "x"], how="left")
     finally:
         executor.close()
     crit = K.criteria(res["weighted"], len(fitted))
@@ -482,9 +493,17 @@ def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, f
                                                        f"{', '.join(meas.sources)}")
         if paths:
             _echo(f"figures: {', '.join(str(p) for p in paths)}")
+    if covariance is not None:
+        _echo(f"intervals: 95 % of each observable from the covariance of {', '.join(covariance['knobs'])} "
+              f"(the calibration's, fit and specimens), by the delta method with one evaluation per knob")
+        for r in res.loc[res["observable"] == "N_U"].itertuples():
+            band = (f"[{r.model_lo:.3g}, {r.model_hi:.3g}]" if math.isfinite(r.model_lo) else "(a lower bound)")
+            inside = "inside" if math.isfinite(r.model_lo) and r.model_lo <= r.measured <= r.model_hi else "outside"
+            _echo(f"  {r.test_id}: N_U measured {r.measured:.3g}, model {r.model:.3g} {band}"
+                  + (f", measured {inside}" if math.isfinite(r.model_lo) else ""))
     if per_test:
         cols = ["test_id", "observable", "x", "p0_kPa", "strain_amp_pct", "measured", "model", "censored", "error",
-                "weighted"]
+                "weighted"] + (["se_model", "model_lo", "model_hi"] if covariance is not None else [])
         emit_compact(records(res[cols]), fmt, "DEM model against the measurements, per test")
     else:
         emit_compact(records(by), fmt, "DEM model against the measurements, by observable")

@@ -122,6 +122,9 @@ def _refuse_cycles(max_cycles, cycles_factor) -> None:
                    "the error and AIC/BIC before and after")
 @click.option("--save", type=click.Path(), help="with --with: write the re-fitted model (.toml/.json; a MODEL again)")
 @click.option("--per-test", is_flag=True, help="one row per test and observable instead of the breakdown")
+@click.option("--intervals", is_flag=True,
+              help="calibration MODEL: 95 % intervals of the model's observables from its fitted knobs' covariance "
+                   "(the delta method; one more evaluation per knob)")
 @click.option("-o", "--figures", type=click.Path(), help="folder for the figures [./figures]")
 @click.option("--no-figures", is_flag=True, help="write no figures")
 @click.option("--density", type=click.Choice(("e0", "Dr", "none")), default=None,
@@ -131,7 +134,7 @@ def _refuse_cycles(max_cycles, cycles_factor) -> None:
 @executor_options
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
 def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns, units, with_effects, save,
-                per_test, figures, no_figures, density, max_cycles, cycles_factor, workers, scheduler, fmt):
+                per_test, intervals, figures, no_figures, density, max_cycles, cycles_factor, workers, scheduler, fmt):
     """Compare MODEL with MEASUREMENTS: where does it fail?
 
     The same observables are extracted from both: N_U (error ln(measured/model)), the Wöhler slope per
@@ -178,7 +181,9 @@ def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns
                             "liqdem calibrate --start MODEL --with EFFECT")
         return dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt,
                            _figures_dir(figures, no_figures), workers, scheduler,
-                           cycles={"max_cycles": max_cycles, "cycles_factor": cycles_factor})
+                           cycles={"max_cycles": max_cycles, "cycles_factor": cycles_factor}, intervals=intervals)
+    if intervals:
+        raise bad_input("--intervals: only for a calibration folder as MODEL (its knobs' covariance)")
     _refuse_cycles(max_cycles, cycles_factor)
     if workers or scheduler:
         raise bad_input("--workers, --scheduler: only for a calibration folder as MODEL (DEM runs)")
