@@ -84,3 +84,44 @@ def test_a_test_capped_only_at_a_dose_is_left_out_too():
     d = diagnose_dem(ev, _measured(ev, 0.3), {"E": E0}, ["E"], CANDIDATES, dose_fraction=0.5, alpha=0.01)
     assert d.baseline["bounds"] == ["t5"] and d.baseline["tested"] == len(pressures) - 1
     assert "over the 23 tested" in d.explanation[0]
+
+
+class TwoEffects(StandIn):
+    """The stand-in with a second effect, K0 fabric: ln N gains 2 (1 - k0) g_i, g = ln(p/100) (the
+    direction of hertz: the two cannot be told apart) or a direction of its own."""
+
+    def __init__(self, pressures, same_direction: bool):
+        super().__init__(pressures)
+        i = np.arange(len(self.p))
+        self.g = np.log(self.p / 100.0) if same_direction else 0.5 * np.cos(2.1 * i)
+
+    def ln_n(self, values: dict) -> np.ndarray:
+        return super().ln_n(values) + 2.0 * (1.0 - values.get("k0-fabric.k0", 1.0)) * self.g
+
+
+def test_two_candidates_of_one_direction_are_said_not_told_apart():
+    pressures = np.tile([50.0, 100.0, 200.0, 300.0], 6)
+    ev = TwoEffects(pressures, same_direction=True)
+    d = diagnose_dem(ev, _measured(ev, 0.3), {"E": E0}, ["E"], [fx.get("hertz"), fx.get("k0-fabric")],
+                     dose_fraction=0.5, alpha=0.01)
+    assert d.table["significant"].all() and d.table["physical"].all()
+    assert d.baseline["rival"] in ("hertz", "k0-fabric")
+    text = " ".join(d.explanation)
+    assert "are not told apart by these measurements" in text, text
+
+
+def test_two_candidates_of_their_own_directions_are_told_apart():
+    pressures = np.tile([50.0, 100.0, 200.0, 300.0], 6)
+    ev = TwoEffects(pressures, same_direction=False)
+    # measured with hertz and a little of the fabric: both significant, each beyond the other
+    ln = ev.ln_n({"E": E0, "hertz.alpha": 0.3, "k0-fabric.k0": 0.5}) + 0.01 * np.cos(np.arange(len(pressures)) * 2.3)
+    measured = pd.DataFrame({"test_id": [f"t{i}" for i in range(len(ln))], "observable": "N_U", "x": 0.0,
+                             "measured": np.exp(ln)})
+    d = diagnose_dem(ev, measured, {"E": E0}, ["E"], [fx.get("hertz"), fx.get("k0-fabric")],
+                     dose_fraction=0.5, alpha=0.05)
+    assert d.table["significant"].all(), d.table
+    first, rival = d.table.iloc[0]["effect"], d.baseline["rival"]
+    assert {first, rival} == {"hertz", "k0-fabric"}
+    # each explains what the other cannot: after the other, its residual share is nearly all of what is left
+    assert d.baseline["p_first_after_rival"] < 1e-6 and d.baseline["p_rival_after_first"] < 1e-6
+    assert f"{first} is told from the next significant candidate, {rival}" in " ".join(d.explanation)

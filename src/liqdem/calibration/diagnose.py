@@ -139,9 +139,28 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
     from scipy.stats import chi2
 
     base["best_p"] = float(chi2.sf(base["tested"], 1))
+    base.update(_rival(table, y[keep], X[keep], {k: v[keep] for k, v in cand.items()}))
     diag = DemDiagnosis(table, base, threshold, [], res)
     diag.explanation = _explain(diag, alpha, m)
     return diag
+
+
+def _rival(table: pd.DataFrame, y: np.ndarray, X: np.ndarray, cand: dict) -> dict:
+    """Whether the measurements tell the first significant, physical candidate from the next one: the
+    score test of each with the other among the re-adjusted directions (its p-value after the other).
+    Two effects that each explain the residual alone, and neither beyond the other, are confounded at
+    these measurements. Empty when fewer than two candidates are significant and physical."""
+    from ..analysis.equations import lm_scores
+
+    if table.empty:
+        return {}
+    ok = table.loc[table["significant"] & table["physical"], "effect"].tolist()
+    if len(ok) < 2:
+        return {}
+    a, b = ok[0], ok[1]
+    p_a = lm_scores(y, np.column_stack([X, cand[b]]), {a: cand[a]})["p_value"].iloc[0]
+    p_b = lm_scores(y, np.column_stack([X, cand[a]]), {b: cand[b]})["p_value"].iloc[0]
+    return {"rival": b, "p_first_after_rival": float(p_a), "p_rival_after_first": float(p_b)}
 
 
 def is_physical(v: float, p) -> bool:
@@ -198,4 +217,17 @@ def _explain(d: DemDiagnosis, alpha: float, m: int) -> list[str]:
                f"linearised fit puts its {first['param']} near {first['suggested']:.3g}. {eff.explain} "
                f"Physics: {eff.physics} Add it: liqdem calibrate MEASUREMENTS --start MODEL --with "
                f"{eff.name}:{first['param']}={first['suggested']:.4g}.")
+    if b.get("rival") and first["effect"] != b["rival"]:
+        pa, pb, rival = b["p_first_after_rival"], b["p_rival_after_first"], b["rival"]
+        if not pa < alpha and not pb < alpha:
+            out.append(f"But {eff.name} and {rival}, the next significant candidate, are not told apart by these "
+                       f"measurements: after either, the other explains nothing more (p = {pa:.2g} for {eff.name} "
+                       f"after {rival}, {pb:.2g} for {rival} after {eff.name}). Either may be the missing effect; "
+                       f"tests where the two act differently are needed to decide.")
+        elif not pa < alpha:
+            out.append(f"But after {rival}, {eff.name} explains nothing more (p = {pa:.2g}) while {rival} still "
+                       f"does after {eff.name} (p = {pb:.2g}): the measurements favour {rival}.")
+        else:
+            out.append(f"{eff.name} is told from the next significant candidate, {rival}: after {rival} it still "
+                       f"explains the residual (p = {pa:.2g}), and {rival} after it p = {pb:.2g}.")
     return out
