@@ -65,3 +65,13 @@ for M in cal-drained cal-drained-E; do
   liqdem compare "$OUT/$M" builtin:leap --per-test "${SHORT[@]}" -o "$OUT/figures-nu-$M" 2>&1 \
     | tee "$OUT/9-compare-nu-$M.txt"
 done
+# 9. the N_U at 100 and 200 kPa predicted by the model whose friction and rolling limit the drained
+#     curves fixed (E held), with 95 % intervals from those knobs' covariance (docs/real-data-loop.md,
+#     section 6)
+liqdem compare "$OUT/cal-drained-E" builtin:leap builtin:vasko --per-test --intervals "${SHORT[@]}" \
+  -o "$OUT/figures-intervals" 2>&1 | tee "$OUT/9-compare-intervals.txt"
+# 10. the joint calibration of the contact stiffness, friction, rolling limit and rolling stiffness
+#     to the LEAP N_U and the drained curves together (section 6; about 20 minutes an iteration here)
+liqdem calibrate builtin:leap "${DRAINED[@]}" -o "$OUT/cal-joint" --config "$OUT/cal-drained-E/calibrated.toml" \
+  --with rolling-stiffness:alpha_r=0.5 --knobs E,friction,eta_r,rolling-stiffness.alpha_r --particles 3000 \
+  --rate-factor 10 "${SHORT[@]}" --max-evals 3 -q 2>&1 | tee "$OUT/10-calibrate-joint.txt"
