@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from liqdem import effects as fx
 from liqdem.calibration.diagnose import diagnose_dem
@@ -125,3 +126,42 @@ def test_two_candidates_of_their_own_directions_are_told_apart():
     # each explains what the other cannot: after the other, its residual share is nearly all of what is left
     assert d.baseline["p_first_after_rival"] < 1e-6 and d.baseline["p_rival_after_first"] < 1e-6
     assert f"{first} is told from the next significant candidate, {rival}" in " ".join(d.explanation)
+
+
+def test_cluster_lm_counts_a_specimen_once_however_many_observables_it_has():
+    from scipy.stats import f as f_dist
+
+    from liqdem.analysis.equations import cluster_lm, lm_scores
+
+    rng = np.random.default_rng(3)
+    n = 12
+    X = np.column_stack([np.ones(n), rng.normal(size=n)])
+    z = rng.normal(size=n)
+    y = 0.8 * z + rng.normal(size=n)
+    one = lm_scores(y, X, {"c": z}, groups=np.arange(n)).iloc[0]
+    # each row repeated three times inside its own group: the same evidence, the same statistic,
+    # where the test of independent rows triples it
+    Y, XX, Z = np.repeat(y, 3), np.repeat(X, 3, axis=0), np.repeat(z, 3)
+    three = lm_scores(Y, XX, {"c": Z}, groups=np.repeat(np.arange(n), 3)).iloc[0]
+    assert three["lm"] == pytest.approx(one["lm"], rel=1e-9)
+    plain = lm_scores(y, X, {"c": z}).iloc[0]["lm"], lm_scores(Y, XX, {"c": Z}).iloc[0]["lm"]
+    assert plain[1] == pytest.approx(3 * plain[0], rel=1e-9)
+    # by hand: z partialled on X, score summed per group, LM = s^2 / sum u_g^2, p of F(1, G - 1)
+    zp = z - X @ np.linalg.lstsq(X, z, rcond=None)[0]
+    e = y - X @ np.linalg.lstsq(X, y, rcond=None)[0]
+    lm, p, q, _ = cluster_lm(e, zp, np.arange(n))
+    assert lm == pytest.approx(np.sum(zp * e) ** 2 / np.sum((zp * e) ** 2)) and q == 1
+    assert p == pytest.approx(f_dist.sf(lm, 1, n - 1))
+    assert one["p_value"] == pytest.approx(p)
+
+
+def test_a_robust_diagnosis_tests_the_measured_tests_as_specimens():
+    pressures = np.tile([50.0, 100.0, 200.0, 300.0], 6)
+    ev = StandIn(pressures)
+    plain = diagnose_dem(ev, _measured(ev, 0.3), {"E": E0}, ["E"], CANDIDATES, dose_fraction=0.5, alpha=0.01)
+    robust = diagnose_dem(ev, _measured(ev, 0.3), {"E": E0}, ["E"], CANDIDATES, dose_fraction=0.5, alpha=0.01,
+                          robust=True)
+    a, b = (d.table.set_index("effect").loc["hertz"] for d in (plain, robust))
+    assert a["explained"] == pytest.approx(b["explained"])  # the same fit, another test of it
+    assert b["p_value"] > a["p_value"]  # F with 23 degrees of freedom, not chi-square
+    assert "cluster-robust" in " ".join(robust.explanation) and robust.baseline["robust"]

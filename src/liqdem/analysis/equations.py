@@ -81,7 +81,31 @@ def rms(r) -> float:
     return float(np.sqrt(np.mean(r**2))) if r.size else math.nan
 
 
-def lm_scores(y: np.ndarray, X: np.ndarray, candidates: dict) -> pd.DataFrame:
+def cluster_lm(resid: np.ndarray, Zp: np.ndarray, groups) -> tuple[float, float, int, float]:
+    """Cluster-robust score test: ``resid`` the restricted fit's residuals, ``Zp`` the candidate's
+    directions with the restricted regressors partialled out, ``groups`` a label per row. The score
+    s = Zp^T e summed within each group into u_g, V = sum_g u_g u_g^T, LM = s^T V^-1 s; its p-value
+    from Hotelling's T^2 with G - 1 degrees of freedom (G groups: the F form that a handful of
+    clusters needs, not the chi-square of many). Returns (LM, p, q, ln p). (statsmodels' cluster branch
+    of compare_lm_test leaves out a 1/n of its inner matrix, so it is not used.)"""
+    from scipy.stats import f as f_dist
+
+    Zp = np.asarray(Zp, float).reshape(len(resid), -1)
+    q = Zp.shape[1]
+    _, codes = np.unique(np.asarray(groups), return_inverse=True)
+    G = int(codes.max()) + 1
+    u = np.zeros((G, q))
+    np.add.at(u, codes, Zp * np.asarray(resid, float)[:, None])
+    s = u.sum(axis=0)
+    V = u.T @ u
+    if G <= q or not np.all(np.isfinite(V)) or np.linalg.matrix_rank(V) < q:
+        return math.nan, math.nan, q, math.nan
+    lm = float(s @ np.linalg.solve(V, s))
+    F = lm * (G - q) / (q * (G - 1))  # Hotelling's T^2 -> F(q, G - q)
+    return lm, float(f_dist.sf(F, q, G - q)), q, float(f_dist.logsf(F, q, G - q))
+
+
+def lm_scores(y: np.ndarray, X: np.ndarray, candidates: dict, groups=None) -> pd.DataFrame:
     """Score (LM) test of each candidate against the residual of y on X.
 
     The building block of :func:`diagnose`, for any sensitivity directions: ``candidates`` maps a
@@ -90,6 +114,9 @@ def lm_scores(y: np.ndarray, X: np.ndarray, candidates: dict) -> pd.DataFrame:
     observables. Columns of the result: candidate, df, lm, p_value, log_p, explained (R² of the
     auxiliary regression: the share of the restricted fit's residual sum of squares the candidate
     explains), coef and coef_se (lists: the candidate's coefficients in the full fit), testable.
+    ``groups`` (a label per row): the score test cluster-robust over them (:func:`cluster_lm`), for
+    rows that share an error within a group (the observables of one measured specimen); None: the
+    rows' errors independent.
     """
     from scipy.stats import chi2
 
@@ -111,8 +138,12 @@ def lm_scores(y: np.ndarray, X: np.ndarray, candidates: dict) -> pd.DataFrame:
             rows.append(row)
             continue
         full = ols(y, Xf)
-        lm, p, df = full.compare_lm_test(restricted)
-        row.update(lm=float(lm), p_value=float(p), log_p=float(chi2.logsf(lm, df)),
+        if groups is None:
+            lm, p, df = full.compare_lm_test(restricted)
+            log_p = chi2.logsf(lm, df)
+        else:
+            lm, p, df, log_p = cluster_lm(restricted.resid, Zp, groups)
+        row.update(lm=float(lm), p_value=float(p), log_p=float(log_p),
                    explained=float(1.0 - full.ssr / restricted.ssr) if restricted.ssr > 0 else math.nan,
                    coef=[float(v) for v in full.params[k:]], coef_se=[float(v) for v in full.bse[k:]], testable=True)
         rows.append(row)

@@ -44,8 +44,10 @@ class DemDiagnosis:
 
 
 def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[str], candidates: list,
-                 dose_fraction: float = 0.5, alpha: float = 0.01, sigma=None) -> DemDiagnosis:
-    """Rank the candidate effects by the score test on finite-difference sensitivities of real runs."""
+                 dose_fraction: float = 0.5, alpha: float = 0.01, sigma=None, robust: bool = False) -> DemDiagnosis:
+    """Rank the candidate effects by the score test on finite-difference sensitivities of real runs;
+    ``robust``: the test cluster-robust over the measured tests (each one specimen, whose observables
+    share its error: :func:`~liqdem.analysis.equations.cluster_lm`), not over independent observables."""
     from ..analysis.equations import lm_scores
     from ..effects import values_in
 
@@ -109,7 +111,9 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
             c = res[keys].merge(obs[keys + ["censored"]], on=keys, how="left")["censored"]
             bound |= c.fillna(False).astype(bool).to_numpy()
     keep = ~bound
-    sc = lm_scores(y[keep], X[keep], {k: v[keep] for k, v in cand.items()})
+    # robust: a measured test is one specimen, and its observables share that specimen's error
+    groups = pd.factorize(res["test_id"])[0][keep] if robust else None
+    sc = lm_scores(y[keep], X[keep], {k: v[keep] for k, v in cand.items()}, groups)
     m = int(sc["testable"].sum())
     threshold = alpha / m if m else alpha
     rows = []
@@ -139,13 +143,14 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
     from scipy.stats import chi2
 
     base["best_p"] = float(chi2.sf(base["tested"], 1))
-    base.update(_rival(table, y[keep], X[keep], {k: v[keep] for k, v in cand.items()}))
+    base.update(_rival(table, y[keep], X[keep], {k: v[keep] for k, v in cand.items()}, groups))
+    base["robust"] = bool(robust)
     diag = DemDiagnosis(table, base, threshold, [], res)
     diag.explanation = _explain(diag, alpha, m)
     return diag
 
 
-def _rival(table: pd.DataFrame, y: np.ndarray, X: np.ndarray, cand: dict) -> dict:
+def _rival(table: pd.DataFrame, y: np.ndarray, X: np.ndarray, cand: dict, groups=None) -> dict:
     """Whether the measurements tell the first significant, physical candidate from the next one: the
     score test of each with the other among the re-adjusted directions (its p-value after the other).
     Two effects that each explain the residual alone, and neither beyond the other, are confounded at
@@ -158,8 +163,8 @@ def _rival(table: pd.DataFrame, y: np.ndarray, X: np.ndarray, cand: dict) -> dic
     if len(ok) < 2:
         return {}
     a, b = ok[0], ok[1]
-    p_a = lm_scores(y, np.column_stack([X, cand[b]]), {a: cand[a]})["p_value"].iloc[0]
-    p_b = lm_scores(y, np.column_stack([X, cand[a]]), {b: cand[b]})["p_value"].iloc[0]
+    p_a = lm_scores(y, np.column_stack([X, cand[b]]), {a: cand[a]}, groups)["p_value"].iloc[0]
+    p_b = lm_scores(y, np.column_stack([X, cand[a]]), {b: cand[b]}, groups)["p_value"].iloc[0]
     return {"rival": b, "p_first_after_rival": float(p_a), "p_rival_after_first": float(p_b)}
 
 
@@ -195,6 +200,8 @@ def _explain(d: DemDiagnosis, alpha: float, m: int) -> list[str]:
         out.append("No candidate effect can be tested on these measurements.")
         return out
     level = f"at the {alpha:g} level, Bonferroni over {m} candidates (p < {d.threshold:.2g})"
+    if b.get("robust"):
+        level += ", the measured tests as independent specimens (cluster-robust)"
     if b.get("best_p", 0.0) >= d.threshold:
         out.append(f"These measurements cannot show any candidate significant {level}: with {b['tested']} "
                    f"observables tested the score statistic is at most {b['tested']}, p >= {b['best_p']:.2g}. "

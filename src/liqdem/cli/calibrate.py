@@ -510,7 +510,7 @@ def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, f
 
 
 def dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidates, dose, fmt, workers=None,
-                 scheduler=None, cycles=None) -> None:
+                 scheduler=None, cycles=None, robust=False) -> None:
     """``liqdem diagnose CALIBRATION MEASUREMENTS``: finite-difference sensitivities of real runs."""
     from .. import calibration as K
 
@@ -523,7 +523,7 @@ def dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidat
         _echo(f"model: DEM calibration {model_spec}; own knobs {', '.join(own)}; candidates "
               f"{', '.join(c.name for c in cands)}; {len(plan)} tests, {1 + len(own) + len(cands)} evaluations; "
               f"{executor.workers} worker(s) ({executor.backend})")
-        d = _run(K.diagnose_dem, ev, measured, values, own, cands, dose, alpha, sig)
+        d = _run(K.diagnose_dem, ev, measured, values, own, cands, dose, alpha, sig, robust)
     finally:
         executor.close()
     for line in d.explanation:

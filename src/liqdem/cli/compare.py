@@ -252,11 +252,14 @@ def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns
                                                          "the model lacks]")
 @click.option("--dose", type=float, default=0.5, show_default=True,
               help="calibration MODEL: the finite-difference dose, a fraction of each effect's typical dose")
+@click.option("--robust", is_flag=True,
+              help="calibration MODEL: the score test cluster-robust over the measured tests (each one specimen, "
+                   "its observables sharing its error; F with tests - 1 degrees of freedom)")
 @_cycle_options
 @executor_options
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
 def diagnose_cmd(model_spec, measurements, wohler, group, censored, kind, columns, units, alpha, candidates, dose,
-                 max_cycles, cycles_factor, workers, scheduler, fmt):
+                 robust, max_cycles, cycles_factor, workers, scheduler, fmt):
     """Which physical effect does MODEL lack? Rank the candidate effects by what they explain.
 
     Each effect of the registry that the model lacks (liqdem effects) is scored against the residual
@@ -284,10 +287,12 @@ def diagnose_cmd(model_spec, measurements, wohler, group, censored, kind, column
         raise bad_input(f"--alpha {alpha:g}: allowed > 0 and < 1")
     if is_calibration(model_spec):
         return dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidates, dose, fmt, workers,
-                            scheduler, cycles={"max_cycles": max_cycles, "cycles_factor": cycles_factor})
+                            scheduler, cycles={"max_cycles": max_cycles, "cycles_factor": cycles_factor},
+                            robust=robust)
     _refuse_cycles(max_cycles, cycles_factor)
-    if candidates:
-        raise bad_input("--candidates: only for a calibration folder as MODEL (DEM level)")
+    if candidates or robust:
+        raise bad_input(f"{'--candidates' if candidates else '--robust'}: only for a calibration folder as MODEL "
+                        "(DEM level)")
     if workers or scheduler:
         raise bad_input("--workers, --scheduler: only for a calibration folder as MODEL (DEM runs)")
     model, meas = _load(model_spec, measurements, kind, columns, units, wohler, group, censored)
