@@ -313,6 +313,15 @@ def test_specimen_covariance_is_the_knob_scatter_over_specimens():
     assert cov == pytest.approx(np.cov(d.T) / 5, rel=1e-9, abs=1e-12)
     with pytest.raises(ValueError):
         K.specimen_covariance(J, [a])
+    # a row left out (a cycle cap), or missing for a specimen, adds nothing, however it scatters
+    R = [a - J @ ds for ds in d]
+    wild = [r.copy() for r in R]
+    for j, r in enumerate(wild):
+        r[3] += 10.0 * (-1) ** j
+    assert K.specimen_covariance(J, wild, exclude=np.arange(7) == 3) == \
+        pytest.approx(K.specimen_covariance(J, [np.where(np.arange(7) == 3, 0.0, r) for r in R]))
+    wild[0][5] = np.nan
+    assert np.isfinite(K.specimen_covariance(J, wild, exclude=np.arange(7) == 3)).all()
 
 
 def test_covariances_of_steps_combine_later_over_earlier():
@@ -346,6 +355,17 @@ def test_prediction_intervals_by_the_delta_method():
     assert q["model_hi"].to_numpy() == pytest.approx(model * math.exp(0.1 * z))
     n = band.loc[band["observable"] == "N_U"].iloc[0]
     assert math.isnan(n["model_lo"]) and math.isnan(n["se_model"])  # a lower bound: no interval
+
+
+def test_prediction_intervals_of_an_extension_are_ordered():
+    class Extension(_FakeEvaluator):  # q < 0: its ln is that of the magnitude
+        def observe(self, values, purpose="point", tests=None):
+            f = super().observe(values, purpose, tests)
+            return f.assign(model=-f["model"], x=-f["x"])
+
+    _, band = K.prediction_intervals(Extension(), {"E": 6e8}, {"knobs": ["E"], "matrix": [[0.04]]})
+    model = -100.0 * np.array([1.0, 2.0])
+    assert (band["model_lo"].to_numpy() < model).all() and (model < band["model_hi"].to_numpy()).all()
 
 
 def test_n_u_bounds_and_integers():

@@ -162,6 +162,23 @@ def test_dem_compare_intervals_follow_the_calibrations_covariance(calibration, t
     assert table["se_model"].to_numpy() == pytest.approx(slope * math.sqrt(cov["matrix"][0][0]), rel=1e-6)
 
 
-def test_compare_intervals_need_a_calibration_with_a_covariance(calibration, tmp_path):
+def test_compare_intervals_need_a_calibration_with_a_finite_covariance(calibration, tmp_path):
+    import shutil
+
+    import tomli_w
+    import tomllib
+
     res = CliRunner().invoke(main, ["compare", "builtin:table7", "builtin:paper", "--intervals", "--no-figures"])
-    assert_one_error_line(res, "--intervals")
+    assert_one_error_line(res, "--intervals", "calibration folder")
+    for name, cov, words in (("none", None, "records no covariance"),
+                             ("nan", {"knobs": ["E"], "matrix": [[float("nan")]]}, "is not finite")):
+        cal = tmp_path / name
+        shutil.copytree(calibration / "cal", cal)
+        doc = tomllib.loads((cal / "run.toml").read_text())
+        doc["calibration"].pop("covariance")
+        if cov is not None:
+            doc["calibration"]["covariance"] = cov
+        (cal / "run.toml").write_text(tomli_w.dumps(doc))
+        res = CliRunner().invoke(main, ["compare", str(cal), str(calibration / "compression.csv"), "--intervals",
+                                        "--no-figures"])
+        assert_one_error_line(res, "--intervals", words)

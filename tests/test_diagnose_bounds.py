@@ -100,15 +100,21 @@ class TwoEffects(StandIn):
         return super().ln_n(values) + 2.0 * (1.0 - values.get("k0-fabric.k0", 1.0)) * self.g
 
 
-def test_two_candidates_of_one_direction_are_said_not_told_apart():
+@pytest.mark.parametrize("apart, words", [(0.0, "act in one direction at these measurements"),
+                                           (0.003, "are not told apart by these measurements"),
+                                           (0.01, "the measurements favour hertz")])
+def test_two_candidates_of_one_direction_are_said_not_told_apart(apart, words):
+    # the fabric's direction that of hertz (exactly: neither testable after the other; nearly, within the
+    # measured scatter: neither explains more; a little apart: the data made with hertz favour it)
     pressures = np.tile([50.0, 100.0, 200.0, 300.0], 6)
     ev = TwoEffects(pressures, same_direction=True)
+    ev.g = ev.g + apart * np.cos(3.3 * np.arange(len(pressures)))
     d = diagnose_dem(ev, _measured(ev, 0.3), {"E": E0}, ["E"], [fx.get("hertz"), fx.get("k0-fabric")],
                      dose_fraction=0.5, alpha=0.01)
     assert d.table["significant"].all() and d.table["physical"].all()
-    assert d.baseline["rival"] in ("hertz", "k0-fabric")
+    assert d.table.iloc[0]["effect"] == "hertz" and d.baseline["rival"] == "k0-fabric"
     text = " ".join(d.explanation)
-    assert "are not told apart by these measurements" in text, text
+    assert words in text, text
 
 
 def test_two_candidates_of_their_own_directions_are_told_apart():
@@ -125,11 +131,12 @@ def test_two_candidates_of_their_own_directions_are_told_apart():
     assert {first, rival} == {"hertz", "k0-fabric"}
     # each explains what the other cannot: after the other, its residual share is nearly all of what is left
     assert d.baseline["p_first_after_rival"] < 1e-6 and d.baseline["p_rival_after_first"] < 1e-6
-    assert f"{first} is told from the next significant candidate, {rival}" in " ".join(d.explanation)
+    assert f"{first} and {rival}, the next significant candidate, each explain what the other cannot" in \
+        " ".join(d.explanation)
 
 
 def test_cluster_lm_counts_a_specimen_once_however_many_observables_it_has():
-    from scipy.stats import f as f_dist
+    from scipy.stats import ttest_1samp
 
     from liqdem.analysis.equations import cluster_lm, lm_scores
 
@@ -146,13 +153,29 @@ def test_cluster_lm_counts_a_specimen_once_however_many_observables_it_has():
     assert three["lm"] == pytest.approx(one["lm"], rel=1e-9)
     plain = lm_scores(y, X, {"c": z}).iloc[0]["lm"], lm_scores(Y, XX, {"c": Z}).iloc[0]["lm"]
     assert plain[1] == pytest.approx(3 * plain[0], rel=1e-9)
-    # by hand: z partialled on X, score summed per group, LM = s^2 / sum u_g^2, p of F(1, G - 1)
+    # one parameter: the one-sample t-test of the groups' scores (scipy's), T^2 = t^2 and its p
     zp = z - X @ np.linalg.lstsq(X, z, rcond=None)[0]
     e = y - X @ np.linalg.lstsq(X, y, rcond=None)[0]
-    lm, p, q, _ = cluster_lm(e, zp, np.arange(n))
-    assert lm == pytest.approx(np.sum(zp * e) ** 2 / np.sum((zp * e) ** 2)) and q == 1
-    assert p == pytest.approx(f_dist.sf(lm, 1, n - 1))
+    t2, p, q, _ = cluster_lm(e, zp, np.arange(n))
+    t = ttest_1samp(zp * e, 0.0)
+    assert t2 == pytest.approx(t.statistic**2) and p == pytest.approx(t.pvalue) and q == 1
     assert one["p_value"] == pytest.approx(p)
+
+
+def test_cluster_lm_holds_its_size_under_the_null():
+    # 16 groups of 4 rows sharing a group error, no effect: rejections at 5 % near 5 % (the test that
+    # takes the rows as independent rejects far more often)
+    from liqdem.analysis.equations import cluster_lm
+
+    rng = np.random.default_rng(11)
+    G, m, draws = 16, 4, 1000
+    groups = np.repeat(np.arange(G), m)
+    z = np.repeat(rng.normal(size=G), m) + 0.3 * rng.normal(size=G * m)
+    rejected = 0
+    for _ in range(draws):
+        e = np.repeat(rng.normal(size=G), m) + 0.5 * rng.normal(size=G * m)
+        rejected += cluster_lm(e - e.mean(), z - z.mean(), groups)[1] < 0.05
+    assert 0.03 < rejected / draws < 0.07, rejected / draws
 
 
 def test_a_robust_diagnosis_tests_the_measured_tests_as_specimens():

@@ -84,10 +84,12 @@ def rms(r) -> float:
 def cluster_lm(resid: np.ndarray, Zp: np.ndarray, groups) -> tuple[float, float, int, float]:
     """Cluster-robust score test: ``resid`` the restricted fit's residuals, ``Zp`` the candidate's
     directions with the restricted regressors partialled out, ``groups`` a label per row. The score
-    s = Zp^T e summed within each group into u_g, V = sum_g u_g u_g^T, LM = s^T V^-1 s; its p-value
-    from Hotelling's T^2 with G - 1 degrees of freedom (G groups: the F form that a handful of
-    clusters needs, not the chi-square of many). Returns (LM, p, q, ln p). (statsmodels' cluster branch
-    of compare_lm_test leaves out a 1/n of its inner matrix, so it is not used.)"""
+    Zp^T e is summed within each group into u_g (one per group, independent under the null, mean
+    zero); their mean is tested by Hotelling's T^2 = G u_mean^T S^-1 u_mean (S their covariance
+    about the mean, G - 1 degrees of freedom), F = T^2 (G - q) / (q (G - 1)) ~ F(q, G - q): for one
+    parameter the one-sample t-test of the u_g, as a handful of clusters needs. Returns (T^2, p, q,
+    ln p). (statsmodels' cluster branch of compare_lm_test leaves out a 1/n of its inner matrix,
+    so it is not used.)"""
     from scipy.stats import f as f_dist
 
     Zp = np.asarray(Zp, float).reshape(len(resid), -1)
@@ -96,13 +98,15 @@ def cluster_lm(resid: np.ndarray, Zp: np.ndarray, groups) -> tuple[float, float,
     G = int(codes.max()) + 1
     u = np.zeros((G, q))
     np.add.at(u, codes, Zp * np.asarray(resid, float)[:, None])
-    s = u.sum(axis=0)
-    V = u.T @ u
-    if G <= q or not np.all(np.isfinite(V)) or np.linalg.matrix_rank(V) < q:
+    if G <= q + 1:
         return math.nan, math.nan, q, math.nan
-    lm = float(s @ np.linalg.solve(V, s))
-    F = lm * (G - q) / (q * (G - 1))  # Hotelling's T^2 -> F(q, G - q)
-    return lm, float(f_dist.sf(F, q, G - q)), q, float(f_dist.logsf(F, q, G - q))
+    mean = u.mean(axis=0)
+    S = np.atleast_2d(np.cov(u, rowvar=False, ddof=1))
+    if not np.all(np.isfinite(S)) or np.linalg.matrix_rank(S) < q:
+        return math.nan, math.nan, q, math.nan
+    t2 = float(G * mean @ np.linalg.solve(S, mean))
+    F = t2 * (G - q) / (q * (G - 1))
+    return t2, float(f_dist.sf(F, q, G - q)), q, float(f_dist.logsf(F, q, G - q))
 
 
 def lm_scores(y: np.ndarray, X: np.ndarray, candidates: dict, groups=None) -> pd.DataFrame:

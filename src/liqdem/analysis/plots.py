@@ -520,6 +520,12 @@ def dem_compare_figure(res: pd.DataFrame, out_dir: str | Path, stem: str = "dem_
             ax.plot(g["strain_amp_pct"], g["measured"], "o-", color=c, label=f"measured, {p0:g} kPa")
             cens = g["censored"].fillna(False).astype(bool) if "censored" in g else np.zeros(len(g), bool)
             ax.plot(g["strain_amp_pct"], g["model"], "o--", color=c, mfc="white", label=f"DEM, {p0:g} kPa")
+            if "model_lo" in g and np.isfinite(g["model_lo"].to_numpy(float)).any():  # compare --intervals
+                ok = np.isfinite(g["model_lo"].to_numpy(float))
+                m = g.loc[ok, "model"].to_numpy(float)
+                ax.errorbar(g.loc[ok, "strain_amp_pct"], m, yerr=[m - g.loc[ok, "model_lo"].to_numpy(float),
+                                                                  g.loc[ok, "model_hi"].to_numpy(float) - m],
+                            fmt="none", ecolor=c, capsize=3, lw=1)
             if cens.any():
                 ax.plot(g.loc[cens, "strain_amp_pct"], g.loc[cens, "model"], "^", color=c, ms=9, mfc="white",
                         ls="none", label="DEM not liquefied (lower bound)")

@@ -142,7 +142,8 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
     # candidate could reach (one parameter)
     from scipy.stats import chi2
 
-    base["best_p"] = float(chi2.sf(base["tested"], 1))
+    # (the cluster-robust test, a t-test of the tests' scores, has no such bound)
+    base["best_p"] = 0.0 if robust else float(chi2.sf(base["tested"], 1))
     base.update(_rival(table, y[keep], X[keep], {k: v[keep] for k, v in cand.items()}, groups))
     base["robust"] = bool(robust)
     diag = DemDiagnosis(table, base, threshold, [], res)
@@ -226,7 +227,11 @@ def _explain(d: DemDiagnosis, alpha: float, m: int) -> list[str]:
                f"{eff.name}:{first['param']}={first['suggested']:.4g}.")
     if b.get("rival") and first["effect"] != b["rival"]:
         pa, pb, rival = b["p_first_after_rival"], b["p_rival_after_first"], b["rival"]
-        if not pa < alpha and not pb < alpha:
+        if not (np.isfinite(pa) and np.isfinite(pb)):
+            out.append(f"But {eff.name} and {rival}, the next significant candidate, act in one direction at these "
+                       f"measurements: after either, the other cannot be tested at all. Either may be the missing "
+                       f"effect; tests where the two act differently are needed to decide.")
+        elif not pa < alpha and not pb < alpha:
             out.append(f"But {eff.name} and {rival}, the next significant candidate, are not told apart by these "
                        f"measurements: after either, the other explains nothing more (p = {pa:.2g} for {eff.name} "
                        f"after {rival}, {pb:.2g} for {rival} after {eff.name}). Either may be the missing effect; "
@@ -234,7 +239,12 @@ def _explain(d: DemDiagnosis, alpha: float, m: int) -> list[str]:
         elif not pa < alpha:
             out.append(f"But after {rival}, {eff.name} explains nothing more (p = {pa:.2g}) while {rival} still "
                        f"does after {eff.name} (p = {pb:.2g}): the measurements favour {rival}.")
-        else:
+        elif not pb < alpha:
             out.append(f"{eff.name} is told from the next significant candidate, {rival}: after {rival} it still "
-                       f"explains the residual (p = {pa:.2g}), and {rival} after it p = {pb:.2g}.")
+                       f"explains the residual (p = {pa:.2g}), {rival} after it nothing more (p = {pb:.2g}): the "
+                       f"measurements favour {eff.name}.")
+        else:
+            out.append(f"{eff.name} and {rival}, the next significant candidate, each explain what the other cannot "
+                       f"(p = {pa:.2g} for {eff.name} after {rival}, {pb:.2g} for {rival} after {eff.name}): the "
+                       f"measurements hold both, or an effect with something of each.")
     return out

@@ -245,7 +245,14 @@ def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, s
         total = cov.copy()
         se = [float(math.sqrt(max(cov[j, j], 0.0))) * k.step for j, k in enumerate(knobs)]
         if ev.settings.specimens > 1:
-            spec = specimen_covariance(J, [weighted(o) for o in ev.observe_specimens(new, tests)])
+            frames = ev.observe_specimens(new, tests)
+            # a row that is a cycle cap for any specimen (its residual a bound, blanked or not) or missing
+            # for one says nothing of the specimens' scatter: left out
+            capped = np.zeros(len(sel), bool)
+            for o in frames:
+                c = sel[["test_id", "observable", "x"]].merge(o, on=["test_id", "observable", "x"], how="left")
+                capped |= c["censored"].fillna(True).astype(bool).to_numpy()
+            spec = specimen_covariance(J, [weighted(o) for o in frames], exclude=capped)
             total = total + spec
             se_spec = [float(math.sqrt(max(spec[j, j], 0.0))) * k.step for j, k in enumerate(knobs)]
     except np.linalg.LinAlgError:
@@ -265,7 +272,7 @@ def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, s
     return new, row, total
 
 
-def specimen_covariance(J: np.ndarray, per_specimen: list[np.ndarray]) -> np.ndarray:
+def specimen_covariance(J: np.ndarray, per_specimen: list[np.ndarray], exclude=None) -> np.ndarray:
     """Covariance of the fitted knobs (in the optimiser's units) from which specimens the model ran on.
 
     ``per_specimen``: the weighted residuals at the fit with each of the model's k specimens alone
@@ -275,12 +282,17 @@ def specimen_covariance(J: np.ndarray, per_specimen: list[np.ndarray]) -> np.nda
     covary as the specimens make them. Linearised at the fit, the knobs move by -J^+ (r - r_fit), so
     their covariance is J^+ C J^+^T. With common random numbers the Jacobian holds no specimen
     noise, but the minimum does: this is that part, which the fit's own standard error (from the
-    residuals' size, taken as independent) does not hold."""
-    R = np.nan_to_num(np.column_stack(per_specimen))
+    residuals' size, taken as independent) does not hold. ``exclude``: rows left out of D (a cycle
+    cap); a row missing (NaN) for any specimen is left out too."""
+    R = np.column_stack(per_specimen).astype(float)
     k = R.shape[1]
     if k < 2:
         raise ValueError("a specimen covariance needs two specimens or more")
     D = R - R.mean(axis=1, keepdims=True)
+    out = ~np.all(np.isfinite(R), axis=1)
+    if exclude is not None:
+        out |= np.asarray(exclude, bool)
+    D[out] = 0.0
     P = np.linalg.pinv(J)
     return P @ (D @ D.T / (k * (k - 1))) @ P.T
 
@@ -329,8 +341,9 @@ def prediction_intervals(ev: Evaluator, values: dict, covariance: dict, purpose:
     se = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", G, C, G), 0.0))
     z = float(norm.ppf(0.5 + level / 2))
     ln = np.array([SIGMA[o][0] == "ln ratio" for o in base["observable"]])
-    lo = np.where(ln, base["model"] * np.exp(-z * se), base["model"] - z * se)
-    hi = np.where(ln, base["model"] * np.exp(z * se), base["model"] + z * se)
+    a = np.where(ln, base["model"] * np.exp(-z * se), base["model"] - z * se)
+    b = np.where(ln, base["model"] * np.exp(z * se), base["model"] + z * se)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)  # an extension's q < 0: its ln is of the magnitude
     cens = base["censored"].fillna(False).astype(bool).to_numpy()
     out = base[keys].assign(se_model=np.where(cens, np.nan, se), model_lo=np.where(cens, np.nan, lo),
                             model_hi=np.where(cens, np.nan, hi))

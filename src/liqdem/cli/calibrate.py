@@ -461,6 +461,9 @@ def dem_compare(model_spec, measurements, kind, columns, units, per_test, fmt, f
         if not covariance or not covariance.get("knobs"):
             raise bad_input(f"--intervals: the calibration {model_spec} records no covariance of its knobs (it "
                             "was fitted before liqdem recorded one, or fitted none); calibrate again into a new folder")
+        if not all(math.isfinite(float(v)) for row in covariance["matrix"] for v in row):
+            raise bad_input(f"--intervals: the covariance of {', '.join(covariance['knobs'])} recorded by {model_spec} "
+                            f"is not finite (a step could not estimate its standard errors); no interval can be given")
     executor = executor_of(workers, scheduler)
     try:
         values, fitted, sig, cfg, meas, plan, measured, ev = _at_measurements(model_spec, measurements, kind,

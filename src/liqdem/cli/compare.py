@@ -169,8 +169,8 @@ def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns
     if measurements and not is_calibration(model_spec):
         meas = _csr_measurements(measurements, kind, columns, units)
         if meas is not None:
-            if with_effects or save or workers or scheduler:
-                raise bad_input("--with, --save, --workers, --scheduler: not for CSR–N points")
+            if with_effects or save or workers or scheduler or intervals:
+                raise bad_input("--with, --save, --workers, --scheduler, --intervals: not for CSR–N points")
             return _csr_compare(model_spec, meas, density or "e0", per_test, fmt,
                                 _figures_dir(figures, no_figures), censored)
     if density is not None:
@@ -254,7 +254,7 @@ def compare_cmd(model_spec, measurements, wohler, group, censored, kind, columns
               help="calibration MODEL: the finite-difference dose, a fraction of each effect's typical dose")
 @click.option("--robust", is_flag=True,
               help="calibration MODEL: the score test cluster-robust over the measured tests (each one specimen, "
-                   "its observables sharing its error; F with tests - 1 degrees of freedom)")
+                   "its observables sharing its error; Hotelling's T^2 of the tests' scores)")
 @_cycle_options
 @executor_options
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
