@@ -188,3 +188,19 @@ def test_a_robust_diagnosis_tests_the_measured_tests_as_specimens():
     assert a["explained"] == pytest.approx(b["explained"])  # the same fit, another test of it
     assert b["p_value"] > a["p_value"]  # F with 23 degrees of freedom, not chi-square
     assert "cluster-robust" in " ".join(robust.explanation) and robust.baseline["robust"]
+
+
+def test_a_rival_that_explains_the_first_and_more_is_named_first(monkeypatch):
+    # the pairwise tests (stubbed) say k0-fabric explains what hertz does and more: it moves to rank 1
+    import liqdem.calibration.diagnose as D
+
+    monkeypatch.setattr(D, "_rival", lambda table, *a, **k: {"rival": "k0-fabric", "p_first_after_rival": 0.5,
+                                                             "p_rival_after_first": 1e-4})
+    pressures = np.tile([50.0, 100.0, 200.0, 300.0], 6)
+    ev = TwoEffects(pressures, same_direction=True)
+    ev.g = ev.g + 0.003 * np.cos(3.3 * np.arange(len(pressures)))
+    d = diagnose_dem(ev, _measured(ev, 0.3), {"E": E0}, ["E"], [fx.get("hertz"), fx.get("k0-fabric")],
+                     dose_fraction=0.5, alpha=0.01)
+    assert list(d.table["effect"][:2]) == ["k0-fabric", "hertz"] and list(d.table["rank"][:2]) == [1, 2]
+    text = " ".join(d.explanation)
+    assert "Missing: k0-fabric" in text and "k0-fabric is named before hertz" in text, text

@@ -146,6 +146,18 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
     base["best_p"] = 0.0 if robust else float(chi2.sf(base["tested"], 1))
     base.update(_rival(table, y[keep], X[keep], {k: v[keep] for k, v in cand.items()}, groups))
     base["robust"] = bool(robust)
+    if base.get("rival") and not base["p_first_after_rival"] < alpha and base["p_rival_after_first"] < alpha:
+        # the next candidate explains what the first does and more (an encompassing test): it is named first
+        ok = table.loc[table["significant"] & table["physical"], "effect"].tolist()
+        first, rival = ok[0], ok[1]
+        i, j = table.index[table["effect"] == first][0], table.index[table["effect"] == rival][0]
+        order = list(table.index)
+        a, b = order.index(i), order.index(j)
+        order[a], order[b] = j, i
+        table = table.loc[order].reset_index(drop=True)
+        table["rank"] = [i + 1 if t else None for i, t in enumerate(table["testable"])]
+        base.update(rival=first, p_first_after_rival=base["p_rival_after_first"],
+                    p_rival_after_first=base["p_first_after_rival"], encompassed=first)
     diag = DemDiagnosis(table, base, threshold, [], res)
     diag.explanation = _explain(diag, alpha, m)
     return diag
@@ -227,7 +239,12 @@ def _explain(d: DemDiagnosis, alpha: float, m: int) -> list[str]:
                f"{eff.name}:{first['param']}={first['suggested']:.4g}.")
     if b.get("rival") and first["effect"] != b["rival"]:
         pa, pb, rival = b["p_first_after_rival"], b["p_rival_after_first"], b["rival"]
-        if not (np.isfinite(pa) and np.isfinite(pb)):
+        if b.get("encompassed") == rival:
+            alone = d.table.set_index("effect")["p_value"]
+            out.append(f"{eff.name} is named before {rival}, whose p alone is lower ({alone[rival]:.2g} against "
+                       f"{alone[eff.name]:.2g}): after {eff.name}, {rival} explains nothing more (p = {pb:.2g}), "
+                       f"while {eff.name} still does after {rival} (p = {pa:.2g}).")
+        elif not (np.isfinite(pa) and np.isfinite(pb)):
             out.append(f"But {eff.name} and {rival}, the next significant candidate, act in one direction at these "
                        f"measurements: after either, the other cannot be tested at all. Either may be the missing "
                        f"effect; tests where the two act differently are needed to decide.")
