@@ -181,6 +181,22 @@ def test_the_builtin_verdict_follows_from_its_runs():
         CV.read_verdict("builtin:nothing")
 
 
+@pytest.mark.parametrize("name, stem", [("converge-100kPa", "converge_100kPa_0.1pct"),
+                                        ("converge-200kPa", "converge_200kPa_0.2pct")])
+def test_every_builtin_verdict_follows_from_its_runs(name, stem):
+    """Each shipped study's verdict is what its rule gives on its own runs, at its own condition."""
+    from importlib import resources
+
+    doc = CV.read_verdict(f"builtin:{name}")
+    runs = pd.read_csv(resources.files("liqdem") / "data" / f"{stem}_runs.csv")
+    study = _study(particles=[500, 1000, 3000], rate_factors=[1.0, 3.0, 10.0], seeds=doc["seeds"],
+                   observables=doc["observables"], tolerance=doc["tolerance_sd"], rule=doc["rule"])
+    v = CV.verdict(CV.compare_settings(study, runs))
+    assert (v["particles"], v["rate_factor"]) == (doc["converged"]["particles"], doc["converged"]["rate_factor"])
+    assert len(runs) == 36 and (runs["status"] == "complete").all() and not runs["censored"].any()
+    assert f"{doc['condition']['pressure_kPa']:g}kPa" in name.replace("converge-", "")
+
+
 def test_calibrate_defaults_to_the_builtin_verdict_for_real_data(tmp_path):
     """Measurements liqdem did not make get the verified setting; measurements made by synth, and a
     calibration given its own size or rate, keep theirs."""

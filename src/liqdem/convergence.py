@@ -385,7 +385,7 @@ def verdict_frequency(doc: dict) -> float:
 
 # the verdicts shipped with liqdem (``builtin:NAME``): studies measured for the project, their
 # provenance in the file
-BUILTIN_VERDICTS = {"converge-100kPa": "converge_100kPa_0.1pct.toml"}
+BUILTIN_VERDICTS = {"converge-100kPa": "converge_100kPa_0.1pct.toml", "converge-200kPa": "converge_200kPa_0.2pct.toml"}
 DEFAULT_VERDICT = "builtin:converge-100kPa"  # calibrate's setting for measurements liqdem did not make
 
 
