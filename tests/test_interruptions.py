@@ -35,9 +35,17 @@ CYCLIC = ["--frequency", "0.05", "--max-cycles", "10", "--set", "cyclic.samples_
 liqdem = run_cli  # the command line in a process of its own
 
 
+def _as_in_a_terminal() -> None:
+    # SIGINT as a terminal's foreground job has it: a suite started in the background by a
+    # non-interactive shell runs with SIGINT ignored (POSIX), and a child inherits that, so its
+    # Ctrl-C would do nothing
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(*args, group=False):
     return subprocess.Popen([sys.executable, "-m", "liqdem.cli", *map(str, args)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=group)
+                            stderr=subprocess.PIPE, text=True, start_new_session=group,
+                            preexec_fn=_as_in_a_terminal)
 
 
 def timed(*args):
@@ -268,8 +276,10 @@ def test_calibrate_interrupted_then_rerun(calibration, tmp_path, sig):
     done = sorted(p.parent.name for p in (out / "runs").glob("*/run.toml")
                   if RunDir(p.parent).status == "complete") if (out / "runs").is_dir() else []
     res = liqdem("calibrate", *files, "-o", out, *CAL)
-    if RunDir(out).exists() and "holds a complete calibration" in res.stderr:  # it had finished, all but its exit
+    finished = RunDir(out).exists() and "holds a complete calibration" in res.stderr
+    if finished:  # it had finished, all but its exit: its own records are the first run's, nothing to reuse
         assert res.returncode == 2
+        done = []
     else:
         assert res.returncode == 0, (at, res.stderr)
     print(f"calibrate: {sig.name} at {at:.2f} s of {t_ref:.1f} s, {len(done)} DEM runs done before it")
