@@ -168,7 +168,7 @@ def test_cluster_lm_holds_its_size_under_the_null():
     from liqdem.analysis.equations import cluster_lm
 
     rng = np.random.default_rng(11)
-    G, m, draws = 16, 4, 1000
+    G, m, draws = 16, 4, 4000
     groups = np.repeat(np.arange(G), m)
     z = np.repeat(rng.normal(size=G), m) + 0.3 * rng.normal(size=G * m)
     rejected = 0
@@ -194,7 +194,8 @@ def test_a_rival_that_explains_the_first_and_more_is_named_first(monkeypatch):
     # the pairwise tests (stubbed) say k0-fabric explains what hertz does and more: it moves to rank 1
     import liqdem.calibration.diagnose as D
 
-    monkeypatch.setattr(D, "_rival", lambda table, *a, **k: {"rival": "k0-fabric", "p_first_after_rival": 0.5,
+    monkeypatch.setattr(D, "_rival", lambda table, *a, **k: {"first": "hertz", "rival": "k0-fabric",
+                                                             "p_first_after_rival": 0.5,
                                                              "p_rival_after_first": 1e-4})
     pressures = np.tile([50.0, 100.0, 200.0, 300.0], 6)
     ev = TwoEffects(pressures, same_direction=True)

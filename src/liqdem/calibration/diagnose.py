@@ -18,7 +18,7 @@ import pandas as pd
 from ..config import Config, from_dict
 from .evaluator import Evaluator
 from .fit import criteria, residuals
-from .plan import CalibrationError, apply, knob, transform
+from .plan import CalibrationError, apply, knob, transform_rows
 
 
 def candidates_of(base_cfg: Config, names=None) -> list:
@@ -66,12 +66,10 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
     for n in own:
         k = knob(n)
         v = dict(values)
-        v[n] = k.from_x(1.0, values[n])
-        if v[n] > k.hi:
-            v[n] = k.from_x(-1.0, values[n])
+        v[n], h = k.stepped(values[n])
         points.append((v, f"diagnose: {n}"))
         own_used.append(n)
-        own_h.append(1.0 if v[n] > values[n] else -1.0)
+        own_h.append(h)
     doses = {}
     cfg = from_dict(apply(ev.base, values))
     for eff in candidates:
@@ -93,10 +91,7 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
     def sens(obs: pd.DataFrame, h: float) -> np.ndarray:
         a = res[keys].merge(base_obs, on=keys, how="left")
         b = res[keys].merge(obs, on=keys, how="left")
-        d = np.empty(len(res))
-        for name in res["observable"].unique():
-            s = (res["observable"] == name).to_numpy()
-            d[s] = transform(name, b.loc[s, "model"]) - transform(name, a.loc[s, "model"])
+        d = transform_rows(res["observable"], b["model"]) - transform_rows(res["observable"], a["model"])
         return d / sig.reindex(pd.MultiIndex.from_frame(res[keys])).to_numpy(float) / h
 
     X = np.column_stack([sens(obs, h) for obs, h in zip(observed[1:1 + len(own)], own_h, strict=True)])
@@ -131,7 +126,7 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
         order = np.lexsort((-table["lm"].fillna(0.0).to_numpy(),
                             np.where(table["testable"], table["log_p"].fillna(0.0), np.inf)))
         table = table.iloc[order].reset_index(drop=True)
-        table.insert(0, "rank", [i + 1 if t else None for i, t in enumerate(table["testable"])])
+        table.insert(0, "rank", _ranks(table["testable"]))
     base = criteria(y, len(own_used)) | {"own": ", ".join(own_used)}
     beta, *_ = np.linalg.lstsq(X[keep], y[keep], rcond=None)
     base["rms_readjusted"] = float(np.sqrt(np.mean((y[keep] - X[keep] @ beta) ** 2)))
@@ -148,16 +143,15 @@ def diagnose_dem(ev: Evaluator, measured: pd.DataFrame, values: dict, own: list[
     base["robust"] = bool(robust)
     if base.get("rival") and not base["p_first_after_rival"] < alpha and base["p_rival_after_first"] < alpha:
         # the next candidate explains what the first does and more (an encompassing test): it is named first
-        ok = table.loc[table["significant"] & table["physical"], "effect"].tolist()
-        first, rival = ok[0], ok[1]
-        i, j = table.index[table["effect"] == first][0], table.index[table["effect"] == rival][0]
-        order = list(table.index)
-        a, b = order.index(i), order.index(j)
-        order[a], order[b] = j, i
-        table = table.loc[order].reset_index(drop=True)
-        table["rank"] = [i + 1 if t else None for i, t in enumerate(table["testable"])]
+        first, rival = base.pop("first"), base["rival"]
+        order = list(range(len(table)))
+        a, b = (int(np.flatnonzero(table["effect"] == e)[0]) for e in (first, rival))
+        order[a], order[b] = b, a
+        table = table.iloc[order].reset_index(drop=True)
+        table["rank"] = _ranks(table["testable"])
         base.update(rival=first, p_first_after_rival=base["p_rival_after_first"],
                     p_rival_after_first=base["p_first_after_rival"], encompassed=first)
+    base.pop("first", None)
     diag = DemDiagnosis(table, base, threshold, [], res)
     diag.explanation = _explain(diag, alpha, m)
     return diag
@@ -178,7 +172,12 @@ def _rival(table: pd.DataFrame, y: np.ndarray, X: np.ndarray, cand: dict, groups
     a, b = ok[0], ok[1]
     p_a = lm_scores(y, np.column_stack([X, cand[b]]), {a: cand[a]}, groups)["p_value"].iloc[0]
     p_b = lm_scores(y, np.column_stack([X, cand[a]]), {b: cand[b]}, groups)["p_value"].iloc[0]
-    return {"rival": b, "p_first_after_rival": float(p_a), "p_rival_after_first": float(p_b)}
+    return {"first": a, "rival": b, "p_first_after_rival": float(p_a), "p_rival_after_first": float(p_b)}
+
+
+def _ranks(testable) -> list:
+    """Ranks 1, 2, ... in the table's order, None for a candidate that cannot be tested."""
+    return [i + 1 if t else None for i, t in enumerate(testable)]
 
 
 def is_physical(v: float, p) -> bool:

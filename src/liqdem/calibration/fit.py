@@ -26,7 +26,7 @@ import pandas as pd
 
 from ..config import Config
 from .evaluator import Evaluator
-from .plan import SIGMA, CalibrationError, Settings, knob, measured_observables, plan_of, transform
+from .plan import SIGMA, CalibrationError, Settings, knob, measured_observables, plan_of, transform, transform_rows
 
 
 def residuals(measured: pd.DataFrame, model: pd.DataFrame, sigma: dict | None = None) -> pd.DataFrame:
@@ -236,14 +236,12 @@ def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, s
                         max_nfev=max_evals)
     after = criteria(resid(sol.x), k_after)
     new = vals(sol.x)
-    se = [math.nan] * len(knobs)
-    se_spec = [math.nan] * len(knobs)
-    total = np.full((len(knobs), len(knobs)), np.nan)
+    # the knobs' covariance in the optimiser's units: the least-squares part, and the model specimens'
+    nan = np.full((len(knobs), len(knobs)), np.nan)
+    cov_fit, cov_spec = nan, nan
     try:
         J = jac(sol.x)
-        cov = np.linalg.inv(J.T @ J) * after["SSR"] / max(after["n"] - len(knobs), 1)
-        total = cov.copy()
-        se = [float(math.sqrt(max(cov[j, j], 0.0))) * k.step for j, k in enumerate(knobs)]
+        cov_fit = np.linalg.inv(J.T @ J) * after["SSR"] / max(after["n"] - len(knobs), 1)
         if ev.settings.specimens > 1:
             frames = ev.observe_specimens(new, tests)
             # a row that is a cycle cap for any specimen (its residual a bound, blanked or not) or missing
@@ -252,23 +250,24 @@ def _fit_step(ev: Evaluator, measured: pd.DataFrame, values: dict, step: Step, s
             for o in frames:
                 c = sel[["test_id", "observable", "x"]].merge(o, on=["test_id", "observable", "x"], how="left")
                 capped |= c["censored"].fillna(True).astype(bool).to_numpy()
-            spec = specimen_covariance(J, [weighted(o) for o in frames], exclude=capped)
-            total = total + spec
-            se_spec = [float(math.sqrt(max(spec[j, j], 0.0))) * k.step for j, k in enumerate(knobs)]
+            cov_spec = specimen_covariance(J, [weighted(o) for o in frames], exclude=capped)
     except np.linalg.LinAlgError:
         pass
-    steps_of = np.array([k.step for k in knobs])
-    total = total * np.outer(steps_of, steps_of)  # in the knobs' own units (ln for a ln-fitted one)
+    unit = np.outer(*[np.array([k.step for k in knobs])] * 2)  # to the knobs' own units (ln for a ln-fitted one)
+    cov_fit, cov_spec = cov_fit * unit, cov_spec * unit
+    total = cov_fit + np.nan_to_num(cov_spec) if ev.settings.specimens > 1 else cov_fit
+
+    def se(m) -> list[float]:
+        return [float(math.sqrt(max(v, 0.0))) if np.isfinite(v) else math.nan for v in np.diag(m)]
+
     row = {"step": step.name, "knobs": ", ".join(step.knobs), "observables": ", ".join(step.observables),
            "n": after["n"], "rms_before": before["rms"], "rms_after": after["rms"], "AIC_before": before["AIC"],
            "AIC_after": after["AIC"], "BIC_before": before["BIC"], "BIC_after": after["BIC"],
            "evaluations": ev.evaluations - evaluations0, "nfev": int(sol.nfev), "status": sol.message,
-           "values": ", ".join(f"{k.name} = {_fmt(new[k.name])}" + _uncertainty(k, s, s2)
-                               for k, s, s2 in zip(knobs, se, se_spec, strict=True)),
-           "se": ", ".join(_fmt(v) for v in se), "se_fit": ", ".join(_fmt(v) for v in se),
-           "se_specimens": ", ".join(_fmt(v) for v in se_spec)}
-    if ev.settings.specimens > 1:
-        row["se"] = ", ".join(_fmt(math.hypot(a, b)) for a, b in zip(se, se_spec, strict=True))
+           "values": ", ".join(f"{k.name} = {_fmt(new[k.name])}" + _uncertainty(k, *v)
+                               for k, *v in zip(knobs, se(total), se(cov_fit), se(cov_spec), strict=True)),
+           **{col: ", ".join(_fmt(v) for v in se(m))
+              for col, m in (("se", total), ("se_fit", cov_fit), ("se_specimens", cov_spec))}}
     return new, row, total
 
 
@@ -297,15 +296,15 @@ def specimen_covariance(J: np.ndarray, per_specimen: list[np.ndarray], exclude=N
     return P @ (D @ D.T / (k * (k - 1))) @ P.T
 
 
-def _uncertainty(k, se: float, se_spec: float) -> str:
+def _uncertainty(k, total: float, se: float, se_spec: float) -> str:
     """The interval text of a fitted knob: its standard error, and where the model has several specimens
-    the total of the fit's and the specimens' parts."""
+    the total with the fit's and the specimens' parts."""
     ln = " in ln" if k.log else ""
     if not np.isfinite(se):
         return ""
     if not np.isfinite(se_spec):
         return f" (± {_fmt(se)}{ln})"
-    return f" (± {_fmt(math.hypot(se, se_spec))}{ln}: fit {_fmt(se)}, specimens {_fmt(se_spec)})"
+    return f" (± {_fmt(total)}{ln}: fit {_fmt(se)}, specimens {_fmt(se_spec)})"
 
 
 def prediction_intervals(ev: Evaluator, values: dict, covariance: dict, purpose: str = "compare",
@@ -324,20 +323,18 @@ def prediction_intervals(ev: Evaluator, values: dict, covariance: dict, purpose:
     points, steps = [(dict(values), purpose)], []
     for n in names:
         k = knob(n)
-        h = k.step if k.from_x(1.0, values[n]) <= k.hi else -k.step
         shifted = dict(values)
-        shifted[n] = k.from_x(h / k.step, values[n])
+        shifted[n], sign = k.stepped(values[n])
         points.append((shifted, f"interval {n}"))
-        steps.append(h)
+        steps.append(sign * k.step)  # in the knob's own units, as C
     frames = ev.observe_many(points)
     base = frames[0]
     keys = ["test_id", "observable", "x"]
     G = np.empty((len(base), len(names)))
-    t0 = np.array([transform(o, np.array([v]))[0] for o, v in zip(base["observable"], base["model"], strict=True)])
+    t0 = transform_rows(base["observable"], base["model"])
     for j, f in enumerate(frames[1:]):
-        m = base[keys].merge(f[keys + ["model"]], on=keys, how="left")["model"].to_numpy(float)
-        t1 = np.array([transform(o, np.array([v]))[0] for o, v in zip(base["observable"], m, strict=True)])
-        G[:, j] = (t1 - t0) / steps[j]
+        m = base[keys].merge(f[keys + ["model"]], on=keys, how="left")["model"]
+        G[:, j] = (transform_rows(base["observable"], m) - t0) / steps[j]
     se = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", G, C, G), 0.0))
     z = float(norm.ppf(0.5 + level / 2))
     ln = np.array([SIGMA[o][0] == "ln ratio" for o in base["observable"]])

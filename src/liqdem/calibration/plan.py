@@ -87,6 +87,12 @@ class Knob:
     def from_x(self, x: float, origin: float) -> float:
         return origin * math.exp(x * self.step) if self.log else origin + x * self.step
 
+    def stepped(self, value: float) -> tuple[float, float]:
+        """The value one finite-difference step from ``value`` (up, or down where up passes ``hi``) and the
+        step's sign."""
+        up = self.from_x(1.0, value)
+        return (up, 1.0) if up <= self.hi else (self.from_x(-1.0, value), -1.0)
+
 
 BASE_KNOBS = {
     "E": Knob("E", "contact Young modulus material.young_Pa (Pa), fitted in ln", 0.1, 1e6, 1e11, True,
@@ -353,6 +359,16 @@ def transform(obs: str, v):
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(v > 0, np.log(np.where(v > 0, v, 1.0)), np.nan)
     return v
+
+
+def transform_rows(observables, v) -> np.ndarray:
+    """:func:`transform` of each row's value by its own observable."""
+    observables, v = np.asarray(observables), np.asarray(v, dtype=float)
+    out = np.empty(len(v))
+    for obs in pd.unique(observables):
+        sel = observables == obs
+        out[sel] = transform(obs, v[sel])
+    return out
 
 
 def interp_curve(points, eps, q) -> np.ndarray:
