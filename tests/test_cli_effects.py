@@ -8,7 +8,7 @@ from liqdem.config import load, parse_set
 from liqdem.effects import EffectError, at_level, effect_overrides, effect_sets, get
 
 NAMES = ("hertz", "k0-fabric", "saturation", "rolling", "rolling-stiffness", "twisting", "twisting-limit",
-         "restitution")
+         "restitution", "partial-slip")
 IN_THE_PAPERS_MODEL = ("rolling", "twisting")
 
 

@@ -4,6 +4,10 @@ Equal spheres of R = 1 mm, E = 1e8 Pa as in test_contact: kn = E R = 1e5 N/m. Wi
 pressure p_ref = 1e5 Pa and alpha = 0.5 the reference force is F_ref = p_ref (2R)^2 = 0.4 N and
 the reference overlap delta_ref = (1 + alpha) F_ref / kn = 6e-6 m; at delta = 4 delta_ref the
 tangent stiffness is kn sqrt(4) = 2e5 N/m and Fn = 2e5 * 2.4e-5 / 1.5 = 3.2 N.
+
+Partial slip on the linear law at an overlap of 1e-5 m: Fn = 1 N, ks = 5e4 N/m, the Coulomb
+limit tan(30 deg) Fn = 0.577 N; at m = 1/3 it is reached at the shear displacement
+0.577 / (2/3 * 5e4) = 1.73e-5 m, 1.5 times the linear law's 1.15e-5 m.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from liqdem.dem.contact import (
     M_EXPONENT,
     M_P_REF,
     M_ROLLING,
+    M_SLIP,
     M_TWISTING,
     N_MATERIAL,
     complete_material,
@@ -212,6 +217,132 @@ def test_dashpot_off_and_local_damping_alone():
     assert e_local < 0.9  # Cundall's local damping dissipates on its own, beside the dashpot
 
 
+# --- partial slip (Mindlin-Deresiewicz) ----------------------------------------------------
+
+FS_MAX = math.tan(math.radians(30.0))  # N, at Fn = 1 N
+KS = 5e4
+
+
+def slip_mat(m=1.0 / 3.0, **kw):
+    mat = mat_vector(**kw)
+    mat[M_SLIP] = m
+    return mat
+
+
+def slip_pair(m=1.0 / 3.0, **kw):
+    return TwoSpheres(R, R, (2 * R - 1e-5) * X, slip_mat(m, **kw))
+
+
+def mindlin_deresiewicz(s, m=1.0 / 3.0):
+    """The shear force of a monotonic shear displacement s at constant Fn (closed form of
+    dF/ds = ks (1 - F/F_max)^m from F = 0; at m = 1/3 Mindlin and Deresiewicz's curve)."""
+    x = np.maximum(1.0 - (1.0 - m) * KS * np.asarray(s) / FS_MAX, 0.0)
+    return FS_MAX * (1.0 - x ** (1.0 / (1.0 - m)))
+
+
+def _loading_work(f, m=1.0 / 3.0):
+    """The work of the shear force along the loading curve from 0 to the force f (closed form)."""
+    x = 1.0 - f / FS_MAX
+    prim = lambda y: y ** (1.0 - m) / (1.0 - m) - y ** (2.0 - m) / (2.0 - m)  # noqa: E731
+    return FS_MAX**2 / KS * (prim(1.0) - prim(x))
+
+
+@pytest.mark.parametrize("m", [1.0 / 3.0, 0.6])
+def test_partial_slip_follows_the_closed_form_loading_curve(m):
+    c = slip_pair(m)
+    v = 2e-5  # increment ks v dt = 1e-3 N per step, small against the limit (explicit integration)
+    c.u[1] = [0.0, v, 0.0]
+    s_slip = FS_MAX / ((1.0 - m) * KS)  # where the closed form reaches the Coulomb limit
+    steps = int(1.2 * s_slip / (v * DT))
+    force = np.empty(steps)
+    for k in range(steps):
+        c.step(DT)
+        force[k] = -c.fs[1]
+    s = v * DT * np.arange(1, steps + 1)
+    np.testing.assert_allclose(force, mindlin_deresiewicz(s, m), rtol=0, atol=2e-3 * FS_MAX)
+    # softer than the linear law at every force, and sliding only from s_slip on
+    assert np.all(force <= np.minimum(KS * s, FS_MAX) + 1e-12)
+    assert force[s < 0.9 * s_slip].max() < FS_MAX * (1 - 1e-3)
+    assert force[-1] == pytest.approx(FS_MAX, rel=1e-12)
+    np.testing.assert_allclose(c.fs[[0, 2]], 0.0, atol=1e-15)  # the force stays along the motion
+
+
+def test_partial_slip_unloads_at_the_initial_stiffness_and_reloads_softened():
+    c = slip_pair()
+    v = 2e-5
+    c.u[1] = [0.0, v, 0.0]
+    c.step(DT, 400)  # loaded to about 0.6 of the limit
+    f_a = -c.fs[1]
+    assert 0.4 * FS_MAX < f_a < 0.8 * FS_MAX
+    # the first unloading step: exactly ks v dt, the linear law's
+    c.u[1] = [0.0, -v, 0.0]
+    c.step(DT)
+    assert -c.fs[1] == pytest.approx(f_a - KS * v * DT, rel=1e-12)
+    # a motion across the force does not make it grow (to first order): the initial stiffness too
+    side = slip_pair()
+    side.u[1] = [0.0, v, 0.0]
+    side.step(DT, 400)
+    fy = side.fs[1]
+    side.u[1] = [0.0, 0.0, v]
+    side.step(DT)
+    assert side.fs[2] == pytest.approx(-KS * v * DT, rel=1e-12) and side.fs[1] == fy
+    # past zero the spring loads the other way, on the loading curve again
+    c.step(DT, int(f_a / (KS * v * DT)) - 1)
+    assert abs(c.fs[1]) < KS * v * DT
+    c.step(DT, 200)
+    assert c.fs[1] == pytest.approx(float(mindlin_deresiewicz(200 * v * DT)), abs=2 * KS * v * DT)
+    assert c.fs[1] < 200 * KS * v * DT - 5e-3  # below the linear law's 0.2 N
+
+
+def test_partial_slip_dissipates_a_load_cycle_below_the_limit_and_the_linear_law_does_not():
+    """Load from rest to f_a and back to zero force: the work of the shear force is the loading
+    curve's (closed form) less the elastic energy f_a^2 / (2 ks) given back; the linear law gives
+    all of it back."""
+    v = 2e-5
+    for m in (1.0 / 3.0, 0.0):
+        c = slip_pair(m)
+        e_normal = c.energy()
+        work = 0.0
+        c.u[1] = [0.0, v, 0.0]
+        for _ in range(300):  # the work done on the spring (the force on 1 opposes its motion)
+            before = -c.fs[1]
+            c.step(DT)
+            work += 0.5 * (before - c.fs[1]) * v * DT
+        f_a = -c.fs[1]
+        stored = c.energy() - e_normal
+        assert stored == pytest.approx(f_a**2 / (2 * KS), rel=1e-12)  # what unloading can give back
+        c.u[1] = [0.0, -v, 0.0]
+        while -c.fs[1] > KS * v * DT:
+            before = -c.fs[1]
+            c.step(DT)
+            work -= 0.5 * (before - c.fs[1]) * v * DT
+        dissipated = work - (c.energy() - e_normal)
+        if m == 0.0:
+            assert abs(dissipated) < 1e-9 * f_a**2 / (2 * KS)
+        else:
+            expected = _loading_work(f_a) - f_a**2 / (2 * KS)
+            assert expected > 0.1 * f_a**2 / (2 * KS)
+            assert dissipated == pytest.approx(expected, rel=0.02)
+
+
+def test_no_partial_slip_is_the_linear_law():
+    assert np.array_equal(material_vector(E, 0.5, 1, 1, 30, 0.47, -1, slip_exponent=0.0), mat_vector())
+    lin, none = equal_shear(mat_vector()), equal_shear(slip_mat(0.0))
+    np.testing.assert_array_equal(none, lin)
+    # a vanishing exponent tends to the linear law through the extended kernel
+    np.testing.assert_allclose(equal_shear(slip_mat(1e-9)), lin, rtol=1e-6)
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="slip exponent"):
+            material_vector(E, 0.5, 1, 1, 30, 0.47, -1, slip_exponent=bad)
+
+
+def equal_shear(mat, steps=8):
+    c = TwoSpheres(R, R, (2 * R - 1e-5) * X, mat)
+    c.u[1] = [0.0, 1e-3, 0.0]
+    c.step(DT, steps)
+    return np.concatenate([c.force.ravel(), c.fs])
+
+
 def test_dashpot_uses_the_systems_density():
     mat = mat_vector()
     mat[M_BETA] = 0.2
@@ -250,7 +381,7 @@ def test_tiny_dose_of_the_extended_law_tracks_the_linear_one():
 
 
 def test_extended_law_threaded_matches_serial():
-    mat = _mat(stiffness_exponent=0.5, restitution=0.6)
+    mat = _mat(stiffness_exponent=0.5, restitution=0.6, slip_exponent=1.0 / 3.0)
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     a = _packing(mat, parallel=False)
     b = _packing(mat, parallel=True)
@@ -283,17 +414,19 @@ def test_config_keys_reach_the_material_vector():
     m = build_material(load(None))
     assert m[M_EXPONENT] == 0.0 and m[M_BETA] == 0.0 and m[M_ROLLING] == 1.0 and m[M_TWISTING] == 1.0
     cfg = load(None, {"material.stiffness_exponent": "0.5", "material.stiffness_reference_kPa": 200,
-                      "material.restitution": 0.5, "material.rolling": "false",
+                      "material.restitution": 0.5, "material.slip_exponent": 0.25, "material.rolling": "false",
                       "material.twisting": "false", "material.twisting_limit": 0.3})
     m = build_material(cfg)
     assert m[M_ETA_TW] == 0.3
     assert m[M_EXPONENT] == 0.5
     assert m[M_P_REF] == 2e5
+    assert m[M_SLIP] == 0.25
     assert m[M_BETA] == pytest.approx(damping_ratio(0.5))
     assert m[M_DENSITY] == cfg.material.density_kg_m3
     assert m[M_ROLLING] == 0.0 and m[M_TWISTING] == 0.0
     for bad in ({"material.restitution": 0}, {"material.stiffness_exponent": -0.1},
-                {"sample.k0": 0}, {"cyclic.saturation": 1.5}, {"monotonic.fluid_compliance_per_Pa": -1}):
+                {"sample.k0": 0}, {"cyclic.saturation": 1.5}, {"material.slip_exponent": 1.0},
+                {"monotonic.fluid_compliance_per_Pa": -1}):
         with pytest.raises(ConfigError):
             load(None, bad)
 

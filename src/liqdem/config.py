@@ -52,6 +52,9 @@ class Material:
                                                "law's, delta_ref = (1+alpha) p_ref (Ri+Rj)^2 / kn", 0, None, True)
     restitution: float = _f(1.0, "coefficient of restitution of a viscous normal dashpot beside the local "
                                  "damping; 1: no dashpot", 0.14, 1)
+    slip_exponent: float = _f(0.0, "m: partial slip (Mindlin-Deresiewicz), the shear stiffness while loading "
+                                   "ks (1 - |Fs|/(tan(phi) Fn))^m, unloading ks; 0: none, 1/3: Mindlin-Deresiewicz",
+                              0, 0.9)
 
 
 @dataclass

@@ -11,9 +11,9 @@ incremental form, with the stiffnesses of ``Ip2_CohFrictMat_CohFrictMat_CohFrict
 * twisting: incremental, ``ktw = alpha_tw ks Ri Rj``, capped at ``eta_tw min(Ri, Rj) Fn`` when
   ``eta_tw >= 0`` (``eta_tw < 0``: elastic, no limit, YADE's default).
 
-Two switchable extensions, in :func:`hertz_dashpot_law` (the same tangential part); the loop is
-compiled for the one law a run uses (:func:`law_parameters`), so while both are absent the code is
-the linear law's, bit for bit:
+Three switchable extensions, in :func:`hertz_dashpot_law`; the loop is compiled for the one law a
+run uses (:func:`law_parameters`), so while all are absent the code is the linear law's, bit for
+bit:
 
 * pressure-dependent (Hertz–Mindlin-like) stiffness, exponent ``alpha`` (0: linear, 0.5: Hertz):
   the tangent stiffness ``k = kn (delta / delta_ref)^alpha`` and the normal force its integral,
@@ -31,6 +31,17 @@ the linear law's, bit for bit:
   (:func:`damping_ratio`; without the cut-off it would be ``-ln e / sqrt(pi^2 + ln^2 e)``), about
   ``e`` for the Hertz-like law. The Coulomb, rolling and twisting limits use the elastic normal
   force.
+* partial slip (Mindlin–Deresiewicz micro-slip), exponent ``m`` (0: absent, 1/3: Mindlin and
+  Deresiewicz): while an increment loads the shear spring (it makes ``|Fs|`` grow) the shear
+  stiffness is ``ks (1 - |Fs| / (tan(phi) Fn))^m``, so the contact softens as its annulus of slip
+  spreads and reaches the Coulomb limit at the shear displacement ``tan(phi) Fn / ((1 - m) ks)``
+  (1.5 times the linear law's at m = 1/3), along ``Fs = tan(phi) Fn [1 - (1 - (1 - m) ks s /
+  (tan(phi) Fn))^(1 / (1 - m))]``, Mindlin and Deresiewicz's curve for a constant normal force at
+  m = 1/3. An increment that unloads the spring acts at the initial stiffness ``ks``. There is no
+  memory of the turning point (the history holds the force alone): where Mindlin and Deresiewicz
+  unload along a curve twice the loading one (Masing's rule), this law unloads elastically, so a
+  cycle dissipates the area between the loading curve and the line of slope ``ks``, and the energy
+  the spring can give back is ``|Fs|^2 / (2 ks)``, as in the linear law (:func:`contact_energy`).
 
 Geometry: ``d = x_j + H n - x_i`` from i to j, ``normal = d / |d|``; the relative velocity at the
 contact is that of YADE's ``ScGeom`` with ``avoidGranularRatcheting`` (lever arms Ri, Rj). The law
@@ -60,11 +71,12 @@ from .neighbours import (
 
 # material parameter vector layout
 (M_YOUNG, M_NU, M_ALPHA_R, M_ALPHA_TW, M_TAN_PHI, M_ETA_R, M_ETA_TW, M_ROLLING, M_TWISTING,
- M_EXPONENT, M_P_REF, M_BETA, M_DENSITY) = range(13)
-N_MATERIAL = 13
+ M_EXPONENT, M_P_REF, M_BETA, M_DENSITY, M_SLIP) = range(14)
+N_MATERIAL = 14
 # the values that mean "absent" of the entries added after the first nine (older saved states
-# hold only those nine): linear stiffness, p_ref 100 kPa, no dashpot, density unknown
-MATERIAL_TAIL = (0.0, 1.0e5, 0.0, 0.0)
+# hold only those nine, or thirteen): linear stiffness, p_ref 100 kPa, no dashpot, density
+# unknown, no partial slip
+MATERIAL_TAIL = (0.0, 1.0e5, 0.0, 0.0, 0.0)
 
 
 def restitution_of(beta: float) -> float:
@@ -117,12 +129,14 @@ def complete_material(mat) -> np.ndarray:
 
 
 def material_vector(young, nu, alpha_r, alpha_tw, friction_deg, eta_r, eta_tw, rolling=True, twisting=True,
-                    stiffness_exponent=0.0, reference_pressure=1.0e5, restitution=1.0, density=0.0):
+                    stiffness_exponent=0.0, reference_pressure=1.0e5, restitution=1.0, density=0.0,
+                    slip_exponent=0.0):
     """Pack the contact parameters for the kernels (angles in degrees, SI otherwise).
 
     ``stiffness_exponent`` alpha and ``reference_pressure`` p_ref (Pa): the pressure-dependent
     stiffness (alpha = 0: the linear law); ``restitution`` e (1: no dashpot) with the particle
-    ``density`` (kg/m3) that gives the dashpot's masses.
+    ``density`` (kg/m3) that gives the dashpot's masses; ``slip_exponent`` m: partial slip
+    (0: none, 1/3: Mindlin–Deresiewicz; below 1).
     """
     m = np.zeros(N_MATERIAL)
     m[M_YOUNG] = young
@@ -138,6 +152,9 @@ def material_vector(young, nu, alpha_r, alpha_tw, friction_deg, eta_r, eta_tw, r
     m[M_P_REF] = reference_pressure
     m[M_BETA] = damping_ratio(restitution)
     m[M_DENSITY] = density
+    if not 0.0 <= slip_exponent < 1.0:
+        raise ValueError(f"slip exponent {slip_exponent!r}: allowed >= 0 and < 1")
+    m[M_SLIP] = slip_exponent
     if m[M_BETA] > 0.0 and not density > 0.0:
         raise ValueError("a dashpot (restitution < 1) needs the particle density")
     return m
@@ -160,10 +177,11 @@ def _rotated(v0, v1, v2, ax0, ax1, ax2, tw0, tw1, tw2):
 
 @jit(inline="always")
 def _tangential(h, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n, dt,
-                alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting):
+                alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting, slip):
     """Shear force, rolling and twisting moments of one contact of normal force ``fn`` and shear
-    stiffness ``ks``, from its history ``h`` (a 10-tuple in the layout of the history rows:
-    shear force (3), rolling moment (3), twisting moment, normal of the last step (3)).
+    stiffness ``ks`` (the initial one, with the partial slip of exponent ``slip``), from its history
+    ``h`` (a 10-tuple in the layout of the history rows: shear force (3), rolling moment (3),
+    twisting moment, normal of the last step (3)).
 
     Returns the new shear force on j (3), rolling moment (3) and twisting moment, then the moment
     on j (3); the new history's normal is ``n``. A pure function of its arguments: the loop loads
@@ -181,11 +199,19 @@ def _tangential(h, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsu
 
     # shear: keep the rotated force in the tangent plane, add the increment, cap by Coulomb
     fdn = f0 * n0 + f1 * n1 + f2 * n2
-    f0 = f0 - fdn * n0 - ks * vt0 * dt
-    f1 = f1 - fdn * n1 - ks * vt1 * dt
-    f2 = f2 - fdn * n2 - ks * vt2 * dt
-    fs2 = f0 * f0 + f1 * f1 + f2 * f2
     fmax = tan_phi * fn
+    kt = ks
+    if slip != 0.0:  # partial slip: an increment that loads the spring acts at the softened stiffness
+        f0 = f0 - fdn * n0
+        f1 = f1 - fdn * n1
+        f2 = f2 - fdn * n2
+        if fmax > 0.0 and f0 * vt0 + f1 * vt1 + f2 * vt2 < 0.0:
+            kt = ks * max(1.0 - math.sqrt(f0 * f0 + f1 * f1 + f2 * f2) / fmax, 0.0) ** slip
+        fdn = 0.0
+    f0 = f0 - fdn * n0 - kt * vt0 * dt
+    f1 = f1 - fdn * n1 - kt * vt1 * dt
+    f2 = f2 - fdn * n2 - kt * vt2 * dt
+    fs2 = f0 * f0 + f1 * f1 + f2 * f2
     if fs2 > fmax * fmax:
         scale = fmax / math.sqrt(fs2)
         f0 *= scale
@@ -248,20 +274,20 @@ def linear_rolling_law(h, ri, rj, overlap, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, 
     fn = kn * overlap
     f0, f1, f2, r0, r1, r2, mt, m0, m1, m2 = _tangential(
         h, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n, dt,
-        alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting)
+        alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting, 0.0)
     return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, m0, m1, m2, kn, f0, f1, f2, r0, r1, r2, mt
 
 
 @jit(inline="always")
 def hertz_dashpot_law(h, ri, rj, overlap, n0, n1, n2, vn, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n,
                       dt, young, nu, alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting,
-                      exponent, p_ref, beta, density):
-    """The law with a pressure-dependent stiffness (``exponent`` alpha, ``p_ref``) and a normal
-    dashpot (``beta``, particle ``density``): the same inputs as :func:`linear_rolling_law` plus
-    the normal relative velocity ``vn`` (j from i, positive when separating); returns the same,
-    ``kn`` the tangent normal stiffness. With alpha = 0 and beta = 0 it is the linear law (to
-    rounding; the loop calls :func:`linear_rolling_law` then, so the paper's law stays bitwise
-    what it was).
+                      exponent, p_ref, beta, density, slip):
+    """The law with a pressure-dependent stiffness (``exponent`` alpha, ``p_ref``), a normal
+    dashpot (``beta``, particle ``density``) and partial slip (exponent ``slip``): the same inputs
+    as :func:`linear_rolling_law` plus the normal relative velocity ``vn`` (j from i, positive
+    when separating); returns the same, ``kn`` the tangent normal stiffness. With alpha = 0,
+    beta = 0 and slip = 0 it is the linear law (to rounding; the loop calls
+    :func:`linear_rolling_law` then, so the paper's law stays bitwise what it was).
     """
     kn = 2.0 * young * ri * rj / (ri + rj)
     if exponent != 0.0:
@@ -274,7 +300,7 @@ def hertz_dashpot_law(h, ri, rj, overlap, n0, n1, n2, vn, vt0, vt1, vt2, wr0, wr
     ks = nu * kn
     f0, f1, f2, r0, r1, r2, mt, m0, m1, m2 = _tangential(
         h, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsum_n, dt,
-        alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting)
+        alpha_r, alpha_tw, tan_phi, eta_r, eta_tw, rolling, twisting, slip)
     if beta > 0.0:
         mi = density * ri * ri * ri
         mj = density * rj * rj * rj
@@ -299,24 +325,28 @@ def _linear_law_tuple(mat):
 
 @jit(inline="always")
 def _extra_tuple(mat):
-    return (mat[M_EXPONENT], mat[M_P_REF], mat[M_BETA], mat[M_DENSITY])
+    return (mat[M_EXPONENT], mat[M_P_REF], mat[M_BETA], mat[M_DENSITY], mat[M_SLIP])
 
 
 @jit(inline="always")
 def _is_linear(mat):
-    return mat[M_EXPONENT] == 0.0 and mat[M_BETA] == 0.0
+    return mat[M_EXPONENT] == 0.0 and mat[M_BETA] == 0.0 and mat[M_SLIP] == 0.0
 
 
 def law_parameters(mat) -> tuple:
     """(law, extra): the parameter tuples of the law a material vector asks for, for
     :func:`contact_loop`. ``law`` holds the linear law's nine numbers; ``extra`` is None while the
-    stiffness exponent and the dashpot are absent, else (exponent, p_ref, beta, density). Numba
+    stiffness exponent, the dashpot and partial slip are absent, else (exponent, p_ref, beta,
+    density), and (exponent, p_ref, beta, density, slip) with partial slip: a tuple of another
+    length is another type, so the loop without slip is compiled without its branch. Numba
     prunes the branch on ``extra is None`` when it compiles the loop, so the paper's law compiles
     to exactly the code it had, and a run compiles only the law it uses."""
     m = complete_material(mat)
     law = tuple(float(x) for x in m[:9])
-    extra = None if (m[M_EXPONENT] == 0.0 and m[M_BETA] == 0.0) else tuple(float(x) for x in m[9:N_MATERIAL])
-    return law, extra
+    if m[M_EXPONENT] == 0.0 and m[M_BETA] == 0.0 and m[M_SLIP] == 0.0:
+        return law, None
+    extra = tuple(float(x) for x in m[M_EXPONENT:M_DENSITY + 1])
+    return law, extra + ((float(m[M_SLIP]),) if m[M_SLIP] != 0.0 else ())
 
 
 # The contact loop works on blocks of PAIR_BLOCK pairs in steps: a scalar gather puts the touching
@@ -506,7 +536,7 @@ def _law(nc, buf, law, extra, dt):
                 v0 - vn * n0, v1 - vn * n1, v2 - vn * n2,
                 wj0 - wi0, wj1 - wi1, wj2 - wi2, wsum_n, dt,
                 law[0], law[1], law[2], law[3], law[4], law[5], law[6], law[7] != 0.0, law[8] != 0.0,
-                extra[0], extra[1], extra[2], extra[3],
+                extra[0], extra[1], extra[2], extra[3], 0.0 if len(extra) == 4 else extra[len(extra) - 1],
             )
         buf[_at(B_H + H_FS, q)] = f0
         buf[_at(B_H + H_FS + 1, q)] = f1

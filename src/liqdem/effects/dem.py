@@ -4,7 +4,7 @@ paper's model lacks or may switch off, each a set of configuration keys.
 Each effect maps its parameters to configuration overrides (``config_overrides(**values) ->
 {"section.key": value}``, applied with :func:`liqdem.config.load`); with every parameter at its
 default the effect is absent. For the effects the paper's model lacks (hertz, k0-fabric,
-saturation, twisting-limit, restitution) and for rolling-stiffness (the paper's alpha_r = 2 as it
+saturation, twisting-limit, restitution, partial-slip) and for rolling-stiffness (the paper's alpha_r = 2 as it
 stands) "absent" is the configuration's own default, so the
 overrides change nothing: the run is the paper's model bit for bit and shares its cached
 specimen. Two effects are part of the paper's model already, ``rolling`` (eta_r = 0.15) and
@@ -173,6 +173,28 @@ EFFECTS = (
         falls="a negative eta_tw: no cap (elastic)",
     ),
     Effect(
+        name="partial-slip", level="dem", aliases=("mindlin-deresiewicz", "micro-slip"),
+        params=(Parameter("m", "partial-slip exponent: shear stiffness while loading ks (1 - |Fs|/(tan(phi) Fn))^m "
+                               "(1/3: Mindlin-Deresiewicz)", 0.0, 1.0 / 3.0, "", 0.0, 0.9),),
+        config_overrides=lambda m: {"material.slip_exponent": m},
+        enters="material.slip_exponent = m: an increment that loads the shear spring acts at ks (1 - |Fs|/(tan(phi) "
+               "Fn))^m, one that unloads it at ks; the Coulomb limit reached at the shear displacement "
+               "tan(phi) Fn / ((1-m) ks)",
+        physics="Two elastic grains pressed together and then sheared do not stick and then slide at once: slip "
+                "starts at the rim of the contact area and spreads inwards as the shear force grows (Mindlin and "
+                "Deresiewicz 1953), so the contact's shear stiffness falls from its elastic value to zero as the "
+                "force approaches the Coulomb limit, as (1 - |Fs|/(mu Fn))^(1/3), and a load cycle dissipates "
+                "energy at any amplitude. The linear law is elastic up to the limit and then slides at once.",
+        explain="The contacts' shear response should be nonlinear before they slide: the specimen's stiffness "
+                "should fall and its damping rise gradually with the strain amplitude (micro-slip), where the linear "
+                "law keeps every contact elastic until it slides. This moves the response at the strains where "
+                "contacts approach sliding (0.01 to 1 %) and leaves the small-strain stiffness and the "
+                "large-strain strength as they are.",
+        rises="m > 0: contacts soften as they approach sliding, from the smallest shear forces on (1/3: "
+              "Mindlin-Deresiewicz)",
+        falls="m cannot fall below 0, the linear law (elastic up to sliding)",
+    ),
+    Effect(
         name="restitution", level="dem", aliases=("viscous-damping", "dashpot"),
         params=(Parameter("restitution", "coefficient of restitution of a normal dashpot (1: none)", 1.0, 0.5, "",
                           0.14, 1.0),),
@@ -208,6 +230,7 @@ def values_in(name: str, cfg: Config) -> dict:
         "twisting": lambda: {"alpha_tw": m.twisting_stiffness if m.twisting else 0.0},
         "twisting-limit": lambda: {"eta_tw": m.twisting_limit},
         "restitution": lambda: {"restitution": m.restitution},
+        "partial-slip": lambda: {"m": m.slip_exponent},
     }
     eff = get(name)
     if eff.name not in table:

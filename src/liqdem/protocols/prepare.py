@@ -53,7 +53,7 @@ def build_material(cfg: Config, friction_deg: float | None = None) -> np.ndarray
         m.friction_deg if friction_deg is None else friction_deg, m.rolling_limit,
         m.twisting_limit, rolling=m.rolling, twisting=m.twisting,
         stiffness_exponent=m.stiffness_exponent, reference_pressure=m.stiffness_reference_kPa * 1e3,
-        restitution=m.restitution, density=m.density_kg_m3,
+        restitution=m.restitution, density=m.density_kg_m3, slip_exponent=m.slip_exponent,
     )
 
 
