@@ -2,6 +2,7 @@
 
     python benchmarks/hidden_effects.py                           # hertz and saturation, 5 data seeds
     python benchmarks/hidden_effects.py --effects hertz --seeds 1 --specimens 4 --out runs/hidden
+    python benchmarks/hidden_effects.py --effects hertz --seeds 4, --extension 0.2   # and an extension test
 
 For each effect and data seed: measurements made by ``liqdem synth --level dem`` with the effect
 on, on ``--specimens`` specimens of their own (seeds 100 s, 100 s + 1, ... for data seed s), one
@@ -69,9 +70,12 @@ def one_case(effect: str, seed: int, args, out: Path) -> dict:
     import pandas as pd
 
     param, value, synth = CASES[effect]
+    if args.extension:  # an undrained extension at every pressure beside the compression
+        synth = [*synth, "--extension", args.extension]
     dem = ["--particles", args.particles, "--void-ratio-tolerance", args.tolerance, "--rate-factor", 10]
     work = ["--workers", args.workers] if args.workers else []
-    case = out / (f"{effect}-s{seed}" + (f"-m{args.model_seed}" if args.model_seed != 1 else ""))
+    case = out / (f"{effect}-s{seed}" + (f"-m{args.model_seed}" if args.model_seed != 1 else "")
+                  + (f"-ext{args.extension:g}" if args.extension else ""))
     data, base, withit = case / "data", case / "base", case / "with"
     files = [data / "cyclic.csv", data / "monotonic.csv"]
     if not (data / "truth.toml").exists():
@@ -118,6 +122,8 @@ def main(argv=None) -> int:
                     help="first seed of the model's specimens (seeds 1 .. specimens by default, for every data seed)")
     ap.add_argument("--particles", type=int, default=300)
     ap.add_argument("--tolerance", type=float, default=0.005, help="void-ratio tolerance of the specimens")
+    ap.add_argument("--extension", type=float, default=None,
+                    help="also an undrained extension to this axial strain (%%) at every pressure in the measurements")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("hidden-effects"))
     args = ap.parse_args(argv)

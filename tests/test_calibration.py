@@ -103,6 +103,23 @@ def test_plan_of_the_measurements(tmp_path):
     assert bb["measured"].to_numpy() == pytest.approx(200 * bb["x"] / (0.1 + bb["x"]), rel=1e-2)  # linear between rows
 
 
+def test_a_synthetic_plan_with_an_extension_reads_back_as_one(tmp_path):
+    plan = K.synthetic_plan([50.0, 200.0], [0.1], 2, 0.2, 0.3)
+    by = {t.test_id: t for t in plan}
+    assert set(by) == {"cyc-50kPa-0.1pct", "mono-50kPa", "ext-50kPa", "cyc-200kPa-0.1pct", "mono-200kPa", "ext-200kPa"}
+    ext = by["ext-200kPa"]
+    assert ext.extension and ext.kind == "monotonic" and ext.strain_pct == 0.3 and ext.sign == -1.0
+    assert ext.points == pytest.approx(tuple(-0.3 * f for f in K.BACKBONE_FRACTIONS))
+    assert not by["mono-200kPa"].extension
+    assert K.synthetic_plan([100.0], [0.1], 2, 0.2) == K.synthetic_plan([100.0], [0.1], 2, 0.2, None)
+    # the curve an extension test writes (strain and q falling from 0) is planned as the same extension
+    e = np.linspace(0, -0.3, 31)
+    pd.DataFrame({"test_id": "ext-200kPa", "eps_zz_pct": e, "q_kPa": 150 * e / (0.1 - e), "eps_v_pct": 0.0,
+                  "p_kPa": 200.0, "p0_kPa": 200.0}).to_csv(tmp_path / "monotonic.csv", index=False)
+    (read,), _ = K.plan_of(M.load([tmp_path / "monotonic.csv"]), K.Settings(), 100.0)
+    assert read == ext
+
+
 def test_residuals_and_criteria_by_hand():
     measured = pd.DataFrame({"test_id": ["a", "a", "b"], "observable": ["N_U", "asymmetry_1", "q_backbone_kPa"],
                              "x": [0.0, 0.0, 0.1], "measured": [10.0, 0.8, 50.0]})
@@ -172,6 +189,10 @@ def test_calibrate_needs_measurements(tmp_path):
 def test_dem_only_options_are_refused_at_the_regression_level(tmp_path):
     res = CliRunner().invoke(main, ["synth", "-o", str(tmp_path / "s"), "--particles", "300"])
     assert res.exit_code == 2 and "only with --level dem" in res.output
+    res = CliRunner().invoke(main, ["synth", "-o", str(tmp_path / "s"), "--extension", "0.2"])
+    assert res.exit_code == 2 and "only with --level dem" in res.output
+    res = CliRunner().invoke(main, ["synth", "--level", "dem", "-o", str(tmp_path / "s"), "--extension", "0"])
+    assert res.exit_code == 2 and "--extension 0: must be > 0" in res.output and not (tmp_path / "s").exists()
     res = CliRunner().invoke(main, ["diagnose", "builtin:table7", "builtin:paper", "--candidates", "hertz"])
     assert res.exit_code == 2 and "only for a calibration folder" in res.output
 

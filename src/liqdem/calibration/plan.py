@@ -428,9 +428,11 @@ def measured_observables(meas, plan: list[PlanTest], delta_f: float = 0.1) -> pd
 
 
 
-def synthetic_plan(pressures, strains, cycles: int, monotonic_pct: float | None) -> list[PlanTest]:
+def synthetic_plan(pressures, strains, cycles: int, monotonic_pct: float | None,
+                   extension_pct: float | None = None) -> list[PlanTest]:
     """The tests of a DEM-made measurement set: a cyclic test of ``cycles`` cycles at every (pressure,
-    amplitude), and a monotonic compression to ``monotonic_pct`` at every pressure (None: none)."""
+    amplitude), a monotonic compression to ``monotonic_pct`` and an undrained extension to an axial
+    strain of ``-extension_pct`` at every pressure (None: none)."""
     plan = []
     for p0 in pressures:
         for eps in strains:
@@ -439,4 +441,8 @@ def synthetic_plan(pressures, strains, cycles: int, monotonic_pct: float | None)
             top = float(monotonic_pct)
             plan.append(PlanTest(f"mono-{p0:g}kPa", "monotonic", float(p0), top, 0,
                                  tuple(f * top for f in BACKBONE_FRACTIONS)))
+        if extension_pct:
+            top = float(extension_pct)
+            plan.append(PlanTest(f"ext-{p0:g}kPa", "monotonic", float(p0), top, 0,
+                                 tuple(-f * top for f in BACKBONE_FRACTIONS), extension=True))
     return plan

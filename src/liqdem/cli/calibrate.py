@@ -537,7 +537,7 @@ def dem_diagnose(model_spec, measurements, kind, columns, units, alpha, candidat
 
 
 def dem_synth(output, config_path, sets, effect_specs, pressures, strains, cycles, monotonic, seed, noise, force,
-              fmt, settings, workers=None, scheduler=None) -> None:
+              fmt, settings, workers=None, scheduler=None, extension=None) -> None:
     """``liqdem synth --level dem``: measurement files made by DEM runs with hidden effects."""
     from .. import calibration as K
     from ..config import load, parse_set
@@ -553,6 +553,8 @@ def dem_synth(output, config_path, sets, effect_specs, pressures, strains, cycle
                         f"noise, >= 0")
     if monotonic is not None and not monotonic > 0:
         raise bad_input(f"--monotonic {monotonic:g}: must be > 0 (the strain of the compression, %)")
+    if extension is not None and not extension > 0:
+        raise bad_input(f"--extension {extension:g}: must be > 0 (the magnitude of the extension's axial strain, %)")
     cfg = guard(load, config_path, guard(parse_set, sets))
     base = cfg.to_dict()
     sets_done = _settings(settings | {"seed": seed})
@@ -564,7 +566,7 @@ def dem_synth(output, config_path, sets, effect_specs, pressures, strains, cycle
                             f"effects (liqdem effects --level dem)")
         for p in eff.params:
             values[f"{eff.name}.{p.name}"] = vals[p.name]
-    plan = K.synthetic_plan(pressures, strains, cycles, monotonic)
+    plan = K.synthetic_plan(pressures, strains, cycles, monotonic, extension)
     executor = executor_of(workers, scheduler)
     try:
         ev = K.Evaluator(out / "dem", base, sets_done, plan, message=lambda s: _echo(f"  run {s}"),

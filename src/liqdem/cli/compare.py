@@ -335,6 +335,8 @@ def diagnose_cmd(model_spec, measurements, wohler, group, censored, kind, column
 @click.option("--cycles", type=int, default=2, show_default=True, help="--level dem: cycles of each cyclic test")
 @click.option("--monotonic", type=float, default=None, help="--level dem: also a monotonic test to this strain "
                                                             "(%) at every pressure")
+@click.option("--extension", type=float, default=None, help="--level dem: also an undrained extension to this axial "
+                                                            "strain magnitude (%) at every pressure")
 @click.option("--particles", type=int, default=None, help="--level dem: particles per specimen [500]")
 @click.option("--rate-factor", type=float, default=None, help="--level dem: loading rate multiple [10]")
 @click.option("--specimens", type=int, default=None,
@@ -344,7 +346,7 @@ def diagnose_cmd(model_spec, measurements, wohler, group, censored, kind, column
 @executor_options
 @click.option("--format", "fmt", type=FORMATS, default="table", show_default=True)
 def synth_cmd(model_spec, output, effect_specs, noise_given, n_tests, seed, pressures, strains, curves, theta_sd,
-              wohler, group, level, config_path, sets, cycles, monotonic, particles, rate_factor, specimens,
+              wohler, group, level, config_path, sets, cycles, monotonic, extension, particles, rate_factor, specimens,
               void_ratio_tolerance, force, workers, scheduler, fmt):
     """Synthetic measurements with hidden effects, to test compare and diagnose.
 
@@ -357,7 +359,8 @@ def synth_cmd(model_spec, output, effect_specs, noise_given, n_tests, seed, pres
 
     With --level dem the measurements are made by real DEM runs of the model (--config, --set) with
     the DEM-level effects switched on: a cyclic test of --cycles cycles at every pressure x amplitude
-    (default 100 kPa, 0.1 %) and, with --monotonic, an undrained compression at every pressure, on
+    (default 100 kPa, 0.1 %) and, with --monotonic (--extension), an undrained compression (extension) at every
+    pressure, on
     specimens of --particles particles from --seed (calibrate with another seed: the specimens then
     differ as real ones do). truth.toml records the configuration that made them.
     """
@@ -373,11 +376,12 @@ def synth_cmd(model_spec, output, effect_specs, noise_given, n_tests, seed, pres
                     "specimens": specimens}
         return dem_synth(output, config_path, sets, effect_specs, number_list(pressures, "--pressures") or [100.0],
                          number_list(strains, "--strains") or [0.1], cycles, monotonic, seed,
-                         0.0 if noise_given is None else noise_given, force, fmt, settings, workers, scheduler)
+                         0.0 if noise_given is None else noise_given, force, fmt, settings, workers, scheduler,
+                         extension)
     if workers or scheduler:
         raise bad_input("--workers, --scheduler: only at --level dem (the regression level runs no DEM)")
-    if config_path or sets or monotonic or particles or rate_factor or specimens or void_ratio_tolerance:
-        raise bad_input("--config, --set, --monotonic, --particles, --rate-factor, --specimens, "
+    if config_path or sets or monotonic or extension or particles or rate_factor or specimens or void_ratio_tolerance:
+        raise bad_input("--config, --set, --monotonic, --extension, --particles, --rate-factor, --specimens, "
                         "--void-ratio-tolerance: only with --level dem")
     noise = 0.15 if noise_given is None else noise_given
     from ..analysis.model import load_model
