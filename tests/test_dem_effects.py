@@ -620,6 +620,26 @@ def test_volume_follows_the_pore_fluid_in_a_cyclic_test(specimens):
     assert row["r_u_max"] < 0.8 * runs[0.0][1]["r_u_max"]
 
 
+def test_partial_slip_softens_a_specimen_and_dissipates_more_at_small_cyclic_strains(specimens):
+    """One undrained cycle at 0.02 % on the same specimen with and without partial slip: its
+    contacts carry shear forces from the preparation, so they load on the softened branch from the
+    first strain on; the specimen is softer and its loop is wider (what the law is for: a modulus
+    that falls and a damping that rises with the amplitude, before contacts slide)."""
+    out = {}
+    for m in (0.0, 1.0 / 3.0):
+        sysm = _fresh(specimens["iso"])
+        sysm.mat[M_SLIP] = m
+        test = CyclicTest(sysm, 0.02, 0.083, max_cycles=1, samples_per_cycle=200)
+        row = test.run_cycle()
+        obs = test.observe()
+        eps, q = obs["eps_zz_pct"].to_numpy() / 100.0, obs["q_kPa"].to_numpy()
+        loop = abs(float(np.sum(0.5 * (q[1:] + q[:-1]) * np.diff(eps))))  # kPa, the energy of the cycle
+        out[m] = (row["q_max_kPa"], loop)
+    (q_lin, w_lin), (q_slip, w_slip) = out[0.0], out[1.0 / 3.0]
+    assert q_slip < 0.97 * q_lin  # softer
+    assert w_slip > 1.2 * w_lin  # more energy dissipated in the cycle
+
+
 def test_volume_follows_the_pore_fluid_in_a_monotonic_test(specimens):
     compliance = 2e-8
     test = MonotonicTest(_fresh(specimens["iso"]), 0.05, samples=100, target_pct=0.3,
