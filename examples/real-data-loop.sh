@@ -75,3 +75,8 @@ liqdem compare "$OUT/cal-drained-E" builtin:leap builtin:vasko --per-test --inte
 liqdem calibrate builtin:leap "${DRAINED[@]}" -o "$OUT/cal-joint" --config "$OUT/cal-drained-E/calibrated.toml" \
   --with rolling-stiffness:alpha_r=0.5 --knobs E,friction,eta_r,rolling-stiffness.alpha_r --particles 3000 \
   --rate-factor 10 "${SHORT[@]}" --max-evals 3 -q 2>&1 | tee "$OUT/10-calibrate-joint.txt"
+# 11. partial slip (Mindlin-Deresiewicz micro-slip) at m = 1/3 on the same model and data (section 7):
+#     its first evaluation is the probe; it slows the N_U and weakens the drained curves
+liqdem calibrate builtin:leap "${DRAINED[@]}" -o "$OUT/probe-slip" --config "$OUT/cal-drained-E/calibrated.toml" \
+  --with partial-slip:m=0.3333 --knobs partial-slip.m --particles 3000 --rate-factor 10 "${SHORT[@]}" \
+  --max-evals 3 -q 2>&1 | tee "$OUT/11-probe-slip.txt"
