@@ -2,12 +2,14 @@
 
     python benchmarks/hidden_effects.py                           # hertz and saturation, 5 data seeds
     python benchmarks/hidden_effects.py --effects hertz --seeds 1 --specimens 4 --out runs/hidden
-    python benchmarks/hidden_effects.py --effects hertz --seeds 4, --extension 0.2   # and an extension test
+    python benchmarks/hidden_effects.py --effects hertz --seeds 4, --extension 0   # without the extension
 
 For each effect and data seed: measurements made by ``liqdem synth --level dem`` with the effect
 on, on ``--specimens`` specimens of their own (seeds 100 s, 100 s + 1, ... for data seed s), one
-measured test per specimen; the model is calibrated on specimens it never measured (seeds 1 ..
-``--specimens``), so that the measured and the modelled specimens differ as real ones do. Then, as
+measured test per specimen (the effect's cyclic tests and an undrained compression at 50 and 200 kPa,
+and an undrained extension, ``--extension``, 0.2 % by default); the model is calibrated on specimens it
+never measured (seeds 1 .. ``--specimens``), so that the measured and the modelled specimens differ
+as real ones do. Then, as
 a user would:
 
 1. ``calibrate --knobs E`` without the effect (the baseline);
@@ -122,8 +124,9 @@ def main(argv=None) -> int:
                     help="first seed of the model's specimens (seeds 1 .. specimens by default, for every data seed)")
     ap.add_argument("--particles", type=int, default=300)
     ap.add_argument("--tolerance", type=float, default=0.005, help="void-ratio tolerance of the specimens")
-    ap.add_argument("--extension", type=float, default=None,
-                    help="also an undrained extension to this axial strain (%%) at every pressure in the measurements")
+    ap.add_argument("--extension", type=float, default=0.2,
+                    help="also an undrained extension to this axial strain (%%) at every pressure in the measurements "
+                         "(0: none; without it data seed 4 cannot tell hertz or saturation from the K0 fabric)")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("hidden-effects"))
     args = ap.parse_args(argv)
