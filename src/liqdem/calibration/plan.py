@@ -437,12 +437,9 @@ def synthetic_plan(pressures, strains, cycles: int, monotonic_pct: float | None,
     for p0 in pressures:
         for eps in strains:
             plan.append(PlanTest(f"cyc-{p0:g}kPa-{eps:g}pct", "cyclic", float(p0), float(eps), int(cycles)))
-        if monotonic_pct:
-            top = float(monotonic_pct)
-            plan.append(PlanTest(f"mono-{p0:g}kPa", "monotonic", float(p0), top, 0,
-                                 tuple(f * top for f in BACKBONE_FRACTIONS)))
-        if extension_pct:
-            top = float(extension_pct)
-            plan.append(PlanTest(f"ext-{p0:g}kPa", "monotonic", float(p0), top, 0,
-                                 tuple(-f * top for f in BACKBONE_FRACTIONS), extension=True))
+        for name, pct, extension in (("mono", monotonic_pct, False), ("ext", extension_pct, True)):
+            if pct:
+                top, sign = float(pct), -1.0 if extension else 1.0
+                plan.append(PlanTest(f"{name}-{p0:g}kPa", "monotonic", float(p0), top, 0,
+                                     tuple(sign * f * top for f in BACKBONE_FRACTIONS), extension=extension))
     return plan

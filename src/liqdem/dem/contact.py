@@ -198,19 +198,19 @@ def _tangential(h, ri, rj, fn, ks, n0, n1, n2, vt0, vt1, vt2, wr0, wr1, wr2, wsu
     f0, f1, f2 = _rotated(h[H_FS], h[H_FS + 1], h[H_FS + 2], ax0, ax1, ax2, tw0, tw1, tw2)
 
     # shear: keep the rotated force in the tangent plane, add the increment, cap by Coulomb
+    # (in two statements, the same roundings as the one ``f0 - fdn * n0 - ks * vt0 * dt``)
     fdn = f0 * n0 + f1 * n1 + f2 * n2
+    f0 = f0 - fdn * n0
+    f1 = f1 - fdn * n1
+    f2 = f2 - fdn * n2
     fmax = tan_phi * fn
     kt = ks
     if slip != 0.0:  # partial slip: an increment that loads the spring acts at the softened stiffness
-        f0 = f0 - fdn * n0
-        f1 = f1 - fdn * n1
-        f2 = f2 - fdn * n2
         if fmax > 0.0 and f0 * vt0 + f1 * vt1 + f2 * vt2 < 0.0:
             kt = ks * max(1.0 - math.sqrt(f0 * f0 + f1 * f1 + f2 * f2) / fmax, 0.0) ** slip
-        fdn = 0.0
-    f0 = f0 - fdn * n0 - kt * vt0 * dt
-    f1 = f1 - fdn * n1 - kt * vt1 * dt
-    f2 = f2 - fdn * n2 - kt * vt2 * dt
+    f0 = f0 - kt * vt0 * dt
+    f1 = f1 - kt * vt1 * dt
+    f2 = f2 - kt * vt2 * dt
     fs2 = f0 * f0 + f1 * f1 + f2 * f2
     if fs2 > fmax * fmax:
         scale = fmax / math.sqrt(fs2)

@@ -187,9 +187,9 @@ EFFECTS = (
                 "energy at any amplitude. The linear law is elastic up to the limit and then slides at once.",
         explain="The contacts' shear response should be nonlinear before they slide: the specimen's stiffness "
                 "should fall and its damping rise gradually with the strain amplitude (micro-slip), where the linear "
-                "law keeps every contact elastic until it slides. This moves the response at the strains where "
-                "contacts approach sliding (0.01 to 1 %) and leaves the small-strain stiffness and the "
-                "large-strain strength as they are.",
+                "law keeps every contact elastic until it slides. Contacts that carry shear load soften from the "
+                "smallest strains on, the energy lost per cycle grows most at small amplitudes, and the strength at "
+                "large strain falls a little (contacts not yet sliding mobilise less than the full friction).",
         rises="m > 0: contacts soften as they approach sliding, from the smallest shear forces on (1/3: "
               "Mindlin-Deresiewicz)",
         falls="m cannot fall below 0, the linear law (elastic up to sliding)",
