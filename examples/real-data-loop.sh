@@ -76,7 +76,19 @@ liqdem calibrate builtin:leap "${DRAINED[@]}" -o "$OUT/cal-joint" --config "$OUT
   --with rolling-stiffness:alpha_r=0.5 --knobs E,friction,eta_r,rolling-stiffness.alpha_r --particles 3000 \
   --rate-factor 10 "${SHORT[@]}" --max-evals 3 -q 2>&1 | tee "$OUT/10-calibrate-joint.txt"
 # 11. partial slip (Mindlin-Deresiewicz micro-slip) at m = 1/3 on the same model and data (section 7):
-#     its first evaluation is the probe; it slows the N_U and weakens the drained curves
-liqdem calibrate builtin:leap "${DRAINED[@]}" -o "$OUT/probe-slip" --config "$OUT/cal-drained-E/calibrated.toml" \
-  --with partial-slip:m=0.3333 --knobs partial-slip.m --particles 3000 --rate-factor 10 "${SHORT[@]}" \
-  --max-evals 3 -q 2>&1 | tee "$OUT/11-probe-slip.txt"
+#     its first evaluation is the probe, the same command at m = 0 its baseline on the same specimens
+#     (a calibration prepares them with its base material); on equal specimens slip leaves the N_U as
+#     they are, softens the first drained point and weakens the curves beyond it
+for M in 0.3333 0; do
+  liqdem calibrate builtin:leap "${DRAINED[@]}" -o "$OUT/probe-slip-$M" --config "$OUT/cal-drained-E/calibrated.toml" \
+    --with partial-slip:m=$M --knobs partial-slip.m --particles 3000 --rate-factor 10 "${SHORT[@]}" \
+    --max-evals 1 -q 2>&1 | tee "$OUT/11-probe-slip-$M.txt"
+done
+# 12. the K0 fabric at matched density (section 8): each k0 is another packing, so the specimens are
+#     held to the preparation's band (|e - target| <= 0.003) and k0 = 1 is the baseline; the first
+#     evaluation of each is the probe
+for K in 1 0.6 1.4; do
+  liqdem calibrate builtin:leap "${DRAINED[@]}" -o "$OUT/probe-k0-$K" --config "$OUT/cal-drained-E/calibrated.toml" \
+    --with k0-fabric:k0=$K --knobs k0-fabric.k0 --particles 3000 --rate-factor 10 "${SHORT[@]}" \
+    --void-ratio-tolerance 0.003 --max-evals 1 -q 2>&1 | tee "$OUT/12-probe-k0-$K.txt"
+done
