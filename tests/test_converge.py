@@ -220,3 +220,32 @@ def test_calibrate_help_names_the_builtin_verdicts_setting():
     opts = {o.name: o.help for o in _settings_options(lambda **kw: None).__click_params__}
     assert opts["particles"].startswith("particles per specimen") and f"[{doc['particles']} " in opts["particles"]
     assert f"[{float(doc['rate_factor'])!r} " in opts["rate_factor"]
+
+
+def test_an_older_study_of_the_same_model_is_this_study(tmp_path):
+    """A study written before a configuration key was added (its base lacks the key) is the same study
+    when the key's default holds; a base that differs in a value is another study."""
+    import tomli_w
+
+    from liqdem.config import tomllib
+    from liqdem.store import plain
+
+    study = _study()
+    out = tmp_path / "study"
+    CV.open_folder(study, out)
+    doc = tomllib.loads((out / CV.STUDY_FILE).read_text())
+    assert doc["base"]["material"].pop("slip_exponent") == 0.0  # as a version before partial slip wrote it
+    (out / CV.STUDY_FILE).write_text(tomli_w.dumps(doc))
+    CV.open_folder(study, out)  # accepted, and written again complete
+    assert tomllib.loads((out / CV.STUDY_FILE).read_text())["base"] == plain(study.to_dict())["base"]
+    other = _study(base=Config().to_dict() | {"material": Config().to_dict()["material"] | {"slip_exponent": 0.3}})
+    with pytest.raises(CV.ConvergeError, match="holds another study"):
+        CV.open_folder(other, out)
+    doc["base"]["material"]["friction_deg"] = 25.0  # a key it had, another value
+    (out / CV.STUDY_FILE).write_text(tomli_w.dumps(doc))
+    with pytest.raises(CV.ConvergeError, match="holds another study"):
+        CV.open_folder(study, out)
+    doc["base"]["material"]["no_such_key"] = 1.0  # a base this version cannot read: another study
+    (out / CV.STUDY_FILE).write_text(tomli_w.dumps(doc))
+    with pytest.raises(CV.ConvergeError, match="holds another study"):
+        CV.open_folder(study, out)

@@ -147,6 +147,19 @@ def check_study(study: Study) -> None:
         check_cycle(cfg, check_sample(cfg))
 
 
+def _completed(base):
+    """A study's recorded base with the configuration keys added since it was written at their defaults
+    (a new key's default is the physics as it was: an effect absent), so that an older study of the
+    same model is read as this one; a base the configuration cannot read is left as it is (another
+    study)."""
+    from .store import plain
+
+    try:
+        return plain(from_dict(base).to_dict())
+    except (ConfigError, TypeError):
+        return base
+
+
 def open_folder(study: Study, out: Path) -> None:
     """Write ``study.toml`` into ``out``, or check that the folder holds this study (more seeds, sizes
     or rates may be added; nothing else may change)."""
@@ -160,6 +173,8 @@ def open_folder(study: Study, out: Path) -> None:
     if file.exists():
         old = read_toml(file, ConvergeError)
         new = plain(study.to_dict())
+        if "base" in old:
+            old["base"] = _completed(old["base"])
         for key in ("pressure_kPa", "strain_pct", "max_cycles", "base"):  # tolerance, rule, observables: a new verdict
             if old.get(key) != new[key]:
                 raise ConvergeError(f"-o {out}: holds another study ({key} = {old.get(key)!r} there, {new[key]!r} "
