@@ -77,15 +77,17 @@ liqdem calibrate builtin:leap "${DRAINED[@]}" -o "$OUT/cal-joint" --config "$OUT
   --rate-factor 10 "${SHORT[@]}" --max-evals 3 -q 2>&1 | tee "$OUT/10-calibrate-joint.txt"
 # 11. partial slip (Mindlin-Deresiewicz micro-slip) at m = 1/3 on the same model and data (section 7):
 #     its first evaluation is the probe, the same command at m = 0 its baseline on the same specimens
-#     (a calibration prepares them with its base material); on equal specimens slip leaves the N_U as
-#     they are, softens the first drained point and weakens the curves beyond it
+#     (a calibration prepares them with its base material); on equal specimens slip moves the N_U by 7 %
+#     or less, softens the first drained point and weakens the curves beyond it. --max-evals 1 still
+#     makes about 4 evaluations (start, Jacobian, a step, its Jacobian: about 24 DEM runs, 35 minutes
+#     here); the doc's figures are the first evaluation of each, the runs stopped after it
 for M in 0.3333 0; do
   liqdem calibrate builtin:leap "${DRAINED[@]}" -o "$OUT/probe-slip-$M" --config "$OUT/cal-drained-E/calibrated.toml" \
     --with partial-slip:m=$M --knobs partial-slip.m --particles 3000 --rate-factor 10 "${SHORT[@]}" \
     --max-evals 1 -q 2>&1 | tee "$OUT/11-probe-slip-$M.txt"
 done
 # 12. the K0 fabric at matched density (section 8): each k0 is another packing, so the specimens are
-#     held to the preparation's band (|e - target| <= 0.003) and k0 = 1 is the baseline; the first
+#     held to a narrow band (e from target - 0.003 to target + 0.001) and k0 = 1 is the baseline; the first
 #     evaluation of each is the probe
 for K in 1 0.6 1.4; do
   liqdem calibrate builtin:leap "${DRAINED[@]}" -o "$OUT/probe-k0-$K" --config "$OUT/cal-drained-E/calibrated.toml" \

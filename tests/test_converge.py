@@ -238,14 +238,16 @@ def test_an_older_study_of_the_same_model_is_this_study(tmp_path):
     (out / CV.STUDY_FILE).write_text(tomli_w.dumps(doc))
     CV.open_folder(study, out)  # accepted, and written again complete
     assert tomllib.loads((out / CV.STUDY_FILE).read_text())["base"] == plain(study.to_dict())["base"]
+    (out / CV.STUDY_FILE).write_text(tomli_w.dumps(doc))  # the older file again
     other = _study(base=Config().to_dict() | {"material": Config().to_dict()["material"] | {"slip_exponent": 0.3}})
-    with pytest.raises(CV.ConvergeError, match="holds another study"):
+    with pytest.raises(CV.ConvergeError, match="holds another study"):  # the new key at another value
         CV.open_folder(other, out)
-    doc["base"]["material"]["friction_deg"] = 25.0  # a key it had, another value
-    (out / CV.STUDY_FILE).write_text(tomli_w.dumps(doc))
-    with pytest.raises(CV.ConvergeError, match="holds another study"):
-        CV.open_folder(study, out)
-    doc["base"]["material"]["no_such_key"] = 1.0  # a base this version cannot read: another study
-    (out / CV.STUDY_FILE).write_text(tomli_w.dumps(doc))
-    with pytest.raises(CV.ConvergeError, match="holds another study"):
-        CV.open_folder(study, out)
+    partial = _study(base={"material": {"friction_deg": Config().material.friction_deg}})
+    CV.open_folder(partial, out)  # a base given in part: the configuration it makes, this study
+    CV.open_folder(partial, out)
+    for key, value in (("friction_deg", 25.0), ("no_such_key", 1.0)):  # another value; a key unknown here
+        changed = tomllib.loads(tomli_w.dumps(doc))
+        changed["base"]["material"][key] = value
+        (out / CV.STUDY_FILE).write_text(tomli_w.dumps(changed))
+        with pytest.raises(CV.ConvergeError, match="holds another study"):
+            CV.open_folder(study, out)

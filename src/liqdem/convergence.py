@@ -149,14 +149,14 @@ def check_study(study: Study) -> None:
 
 def _completed(base):
     """A study's recorded base with the configuration keys added since it was written at their defaults
-    (a new key's default is the physics as it was: an effect absent), so that an older study of the
+    (the rule for a new key: its default is the physics as it was, an effect absent), so that an older study of the
     same model is read as this one; a base the configuration cannot read is left as it is (another
     study)."""
     from .store import plain
 
     try:
         return plain(from_dict(base).to_dict())
-    except (ConfigError, TypeError):
+    except (ValueError, TypeError, ArithmeticError):  # ConfigError is a ValueError
         return base
 
 
@@ -173,8 +173,8 @@ def open_folder(study: Study, out: Path) -> None:
     if file.exists():
         old = read_toml(file, ConvergeError)
         new = plain(study.to_dict())
-        if "base" in old:
-            old["base"] = _completed(old["base"])
+        if "base" in old:  # both completed: a base given in part is the configuration it makes
+            old["base"], new["base"] = _completed(old["base"]), _completed(new["base"])
         for key in ("pressure_kPa", "strain_pct", "max_cycles", "base"):  # tolerance, rule, observables: a new verdict
             if old.get(key) != new[key]:
                 raise ConvergeError(f"-o {out}: holds another study ({key} = {old.get(key)!r} there, {new[key]!r} "
