@@ -166,7 +166,7 @@ def open_folder(study: Study, out: Path) -> None:
     import tomli_w
 
     from .config import read_toml
-    from .store import check_writable, plain, write_atomic
+    from .store import check_writable, differences, flat, plain, write_atomic
 
     check_writable(out, what="a folder for the study")
     file = out / STUDY_FILE
@@ -175,10 +175,12 @@ def open_folder(study: Study, out: Path) -> None:
         new = plain(study.to_dict())
         if "base" in old:  # both completed: a base given in part is the configuration it makes
             old["base"], new["base"] = _completed(old["base"]), _completed(new["base"])
-        for key in ("pressure_kPa", "strain_pct", "max_cycles", "base"):  # tolerance, rule, observables: a new verdict
-            if old.get(key) != new[key]:
-                raise ConvergeError(f"-o {out}: holds another study ({key} = {old.get(key)!r} there, {new[key]!r} "
-                                    f"here); choose another folder")
+        judged = ("pressure_kPa", "strain_pct", "max_cycles", "base")  # tolerance, rule, observables: a new verdict
+        diff = differences({k: old.get(k) for k in judged}, {k: new[k] for k in judged})
+        if diff:
+            key = diff[0]
+            raise ConvergeError(f"-o {out}: holds another study ({key} = {flat(old).get(key)!r} there, "
+                                f"{flat(new).get(key)!r} here); choose another folder")
     elif out.exists() and any(out.iterdir()):
         raise ConvergeError(f"-o {out}: folder is not empty and holds no {STUDY_FILE}; choose another folder")
     out.mkdir(parents=True, exist_ok=True)

@@ -51,6 +51,23 @@ FIGURES_DIR = "figures"  # a run's own figures (liqdem.analysis.run_plots), list
 UNFINISHED = ("running", "interrupted")
 
 
+def flat(d: dict, prefix: str = "") -> dict:
+    """A nested table as {"section.key": value}."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def differences(old: dict, new: dict) -> list[str]:
+    """The dotted keys whose values differ between two nested tables (one missing counts), sorted."""
+    a, b = flat(old), flat(new)
+    return [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+
+
 def plain(value: Any) -> Any:
     """Make a value TOML-writable: numpy scalars and arrays to Python, None and NaN dropped."""
     if isinstance(value, dict):

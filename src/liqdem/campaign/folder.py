@@ -20,26 +20,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..store import LOCK_FILE, lock, plain
+from ..store import LOCK_FILE, differences, flat, lock, plain
 from .file import CAMPAIGN_FILE, RUNS_DIR, Campaign, CampaignError, campaign_from_dict, load_campaign_file, read_toml
 
 SUMMARY_FILE = "summary.csv"
 DONE = ("complete", "failed")
-
-
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
-def _differences(old: dict, new: dict) -> list[str]:
-    a, b = _flat(old), _flat(new)
-    return [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
 
 
 def check_folder(camp: Campaign, out: str | Path) -> bool:
@@ -60,11 +45,11 @@ def check_folder(camp: Campaign, out: str | Path) -> bool:
     if file.exists():
         new = plain(camp.to_dict())
         old = plain(campaign_from_dict(read_toml(file), name=camp.name, root=out, check=False).to_dict())
-        diff = [k for k in _differences(old, new) if k not in ("campaign.specimens", "campaign.name")]
+        diff = [k for k in differences(old, new) if k not in ("campaign.specimens", "campaign.name")]
         if diff:
             k = diff[0]
-            raise CampaignError(f"-o {out}: holds another campaign ({k} = {_flat(old).get(k)!r} there, "
-                                f"{_flat(new).get(k)!r} here); choose another folder")
+            raise CampaignError(f"-o {out}: holds another campaign ({k} = {flat(old).get(k)!r} there, "
+                                f"{flat(new).get(k)!r} here); choose another folder")
         return old == new
     if out.exists() and any(p for p in out.iterdir() if p.name != LOCK_FILE):
         raise CampaignError(f"-o {out}: folder is not empty and holds no {CAMPAIGN_FILE}; choose another folder")
